@@ -1,0 +1,282 @@
+"""Time-stepping kernels for second-order systems x'' = a(x, v, t) over (N, 3) arrays.
+
+Six methods, one kernel each, all advancing ``x`` and ``v`` in place by one step ``h``::
+
+    euler             x += h v_n;            v += h a_n                       order 1, unstable
+    symplectic_euler  v += h a_n;            x += h v_{n+1}                   order 1, symplectic
+    verlet            x_{n+1} = 2 x_n - x_{n-1} + h^2 a_n  (Stoermer)         order 2, symplectic
+    velocity_verlet   v += h/2 a_n; x += h v; v += h/2 a_{n+1}                order 2, symplectic
+    rk4               classical Runge-Kutta on (x, v)                         order 4
+    ab2               y_{n+1} = y_n + h/2 (3 f_n - f_{n-1}), first step Euler order 2, unstable
+
+``accel(x, v, t, out, *args)`` is an ``@numba.njit`` function writing accelerations (m/s^2)
+into ``out``; ``args`` is a tuple of extra arrays or scalars (a scene's model), empty for the
+public ``accel(x, v, t, out)``.  Methods that reuse earlier evaluations (Verlet and velocity
+Verlet's a_n, AB2's f_{n-1}) keep them in a workspace made by :meth:`Integrator.workspace`:
+``work`` (K, N, 3) and ``count`` (1,) int64, the steps taken with it.  Both are part of a
+scene's state (checkpoints save them); set ``count[0] = 0`` after editing x or v by hand.
+
+Why kernels take ``accel`` as an argument: one kernel per method serves every force law.  Numba
+cannot cache a function whose argument is another jitted function (the cache key holds its
+address), so these kernels compile once per process and force law (~0.3-1 s); the force
+kernels themselves are cached.  Coefficients (h, h/2, ...) come precomputed in the array's
+dtype, so float32 state stays float32.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numba
+import numpy as np
+from numba import prange
+
+from . import _validate
+from .errors import ConfigError
+
+# Indices into the coefficient array every kernel receives (all in the state's dtype).
+_H, _HALF_H, _SIXTH_H, _H2, _THREE_HALF_H = range(5)
+
+#: Above this many particles the kernels run their element-wise loops in parallel.
+PARALLEL_THRESHOLD = 20_000
+
+
+def coefficients(dt: float, dtype) -> np.ndarray:
+    """The step coefficients (h, h/2, h/6, h^2, 3h/2) in ``dtype``."""
+    return np.array([dt, dt / 2.0, dt / 6.0, dt * dt, 1.5 * dt], dtype=dtype)
+
+
+def _euler(accel, args, x, v, t, c, work, count):
+    a = work[0]
+    accel(x, v, t, a, *args)
+    h = c[_H]
+    for i in prange(x.shape[0]):
+        for k in range(3):
+            x[i, k] += h * v[i, k]
+            v[i, k] += h * a[i, k]
+    count[0] += 1
+
+
+def _symplectic_euler(accel, args, x, v, t, c, work, count):
+    a = work[0]
+    accel(x, v, t, a, *args)
+    h = c[_H]
+    for i in prange(x.shape[0]):
+        for k in range(3):
+            v[i, k] += h * a[i, k]
+            x[i, k] += h * v[i, k]
+    count[0] += 1
+
+
+def _verlet(accel, args, x, v, t, c, work, count):
+    # work[0] = x_{n-1}, work[1] = a_n (evaluated at the end of the previous step).
+    previous, a = work[0], work[1]
+    h, half_h, h2 = c[_H], c[_HALF_H], c[_H2]
+    if count[0] == 0:
+        accel(x, v, t, a, *args)
+        for i in prange(x.shape[0]):
+            for k in range(3):  # x_{-1} from the backward Taylor step, so the recursion starts
+                previous[i, k] = x[i, k] - h * v[i, k] + half_h * h * a[i, k]
+    for i in prange(x.shape[0]):
+        for k in range(3):
+            current = x[i, k]
+            x[i, k] = (current - previous[i, k]) + current + h2 * a[i, k]
+            previous[i, k] = current
+    accel(x, v, t + h, a, *args)
+    for i in prange(x.shape[0]):
+        for k in range(3):  # v_{n+1} = (x_{n+1} - x_n)/h + h/2 a_{n+1}: second order, as in velocity Verlet
+            v[i, k] = (x[i, k] - previous[i, k]) / h + half_h * a[i, k]
+    count[0] += 1
+
+
+def _velocity_verlet(accel, args, x, v, t, c, work, count):
+    a = work[0]  # a_n, kept from the previous step (first same as last)
+    h, half_h = c[_H], c[_HALF_H]
+    if count[0] == 0:
+        accel(x, v, t, a, *args)
+    for i in prange(x.shape[0]):
+        for k in range(3):
+            v[i, k] += half_h * a[i, k]
+            x[i, k] += h * v[i, k]
+    accel(x, v, t + h, a, *args)
+    for i in prange(x.shape[0]):
+        for k in range(3):
+            v[i, k] += half_h * a[i, k]
+    count[0] += 1
+
+
+def _rk4(accel, args, x, v, t, c, work, count):
+    # work: 0 stage x, 1 stage v, 2 stage a, 3 sum of x slopes, 4 sum of v slopes.
+    xs, vs, a, sum_x, sum_v = work[0], work[1], work[2], work[3], work[4]
+    h, half_h, sixth_h = c[_H], c[_HALF_H], c[_SIXTH_H]
+    accel(x, v, t, a, *args)  # k1 = (v, a)
+    for i in prange(x.shape[0]):
+        for k in range(3):
+            sum_x[i, k] = v[i, k]
+            sum_v[i, k] = a[i, k]
+            xs[i, k] = x[i, k] + half_h * v[i, k]
+            vs[i, k] = v[i, k] + half_h * a[i, k]
+    for stage in range(2):  # k2 and k3, both taken at t + h/2 and weighted 2
+        accel(xs, vs, t + half_h, a, *args)
+        step = half_h if stage == 0 else h
+        for i in prange(x.shape[0]):
+            for k in range(3):
+                slope_x = vs[i, k]
+                sum_x[i, k] += slope_x + slope_x
+                sum_v[i, k] += a[i, k] + a[i, k]
+                xs[i, k] = x[i, k] + step * slope_x
+                vs[i, k] = v[i, k] + step * a[i, k]
+    accel(xs, vs, t + h, a, *args)  # k4
+    for i in prange(x.shape[0]):
+        for k in range(3):
+            x[i, k] += sixth_h * (sum_x[i, k] + vs[i, k])
+            v[i, k] += sixth_h * (sum_v[i, k] + a[i, k])
+    count[0] += 1
+
+
+def _ab2(accel, args, x, v, t, c, work, count):
+    # work: 0 a_n, 1 v_{n-1}, 2 a_{n-1}.
+    a, previous_v, previous_a = work[0], work[1], work[2]
+    h, half_h, three_half_h = c[_H], c[_HALF_H], c[_THREE_HALF_H]
+    accel(x, v, t, a, *args)
+    if count[0] == 0:  # the thesis starts AB2 with one explicit Euler step
+        for i in prange(x.shape[0]):
+            for k in range(3):
+                previous_v[i, k] = v[i, k]
+                previous_a[i, k] = a[i, k]
+                x[i, k] += h * v[i, k]
+                v[i, k] += h * a[i, k]
+    else:
+        for i in prange(x.shape[0]):
+            for k in range(3):
+                vn, an = v[i, k], a[i, k]
+                x[i, k] += three_half_h * vn - half_h * previous_v[i, k]
+                v[i, k] += three_half_h * an - half_h * previous_a[i, k]
+                previous_v[i, k] = vn
+                previous_a[i, k] = an
+    count[0] += 1
+
+
+def _run(step, accel, args, x, v, t0, c, n_steps, work, count):
+    """Take ``n_steps`` steps of ``step`` in one compiled loop (no Python per step)."""
+    t = t0
+    for n in range(n_steps):
+        step(accel, args, x, v, t, c, work, count)
+        t = t0 + (n + 1) * c[_H]
+
+
+@dataclass(frozen=True)
+class Integrator:
+    """One time-stepping method.
+
+    Attributes
+    ----------
+    name : str
+    order : int
+        Global order of accuracy (error ~ h^order).
+    symplectic : bool
+        Preserves phase-space volume: energy error stays bounded, no secular drift.
+    work_arrays : int
+        K in the (K, N, 3) workspace.
+    serial, parallel : numba dispatchers
+        The same kernel compiled with and without ``parallel=True``;
+        :meth:`step` picks one by N (``PARALLEL_THRESHOLD``).
+    """
+
+    name: str
+    order: int
+    symplectic: bool
+    work_arrays: int
+    serial: Callable
+    parallel: Callable
+
+    def workspace(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh ``(work (K, N, 3), count (1,) int64)`` for state like ``x``."""
+        return np.zeros((self.work_arrays,) + x.shape, dtype=x.dtype), np.zeros(1, dtype=np.int64)
+
+    def kernel(self, n_particles: int) -> Callable:
+        """The serial or parallel compiled step for ``n_particles``."""
+        return self.parallel if n_particles >= PARALLEL_THRESHOLD else self.serial
+
+    def step(self, accel, args: tuple, x: np.ndarray, v: np.ndarray, t: float, c: np.ndarray,
+             work: np.ndarray, count: np.ndarray) -> None:
+        """Advance ``x``, ``v`` in place by one step with coefficients ``c`` (:func:`coefficients`)."""
+        self.kernel(x.shape[0])(accel, args, x, v, t, c, work, count)
+
+
+def _make(name: str, function, order: int, symplectic: bool, work_arrays: int) -> Integrator:
+    return Integrator(name, order, symplectic, work_arrays,
+                      numba.njit(function), numba.njit(parallel=True)(function))
+
+
+METHODS: dict[str, Integrator] = {
+    "euler": _make("euler", _euler, 1, False, 1),
+    "symplectic_euler": _make("symplectic_euler", _symplectic_euler, 1, True, 1),
+    "verlet": _make("verlet", _verlet, 2, True, 2),
+    "velocity_verlet": _make("velocity_verlet", _velocity_verlet, 2, True, 1),
+    "rk4": _make("rk4", _rk4, 4, False, 5),
+    "ab2": _make("ab2", _ab2, 2, False, 3),
+}
+
+#: Global order of accuracy of each method.
+ORDER: dict[str, int] = {name: method.order for name, method in METHODS.items()}
+
+_run_compiled = numba.njit(_run)
+
+
+def get(method: str) -> Integrator:
+    """The :class:`Integrator` called ``method`` (ConfigError if unknown)."""
+    return METHODS[_validate.choice("method", method, METHODS)]
+
+
+def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0.0,
+              args: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate x'' = accel(x, v, t) from (x0, v0) at t0 for ``n_steps`` steps of ``dt``.
+
+    Parameters
+    ----------
+    method : str
+        A key of :data:`METHODS`.
+    x0, v0 : (N, 3) float32 or float64 arrays
+        Initial positions (m) and velocities (m/s); not modified.
+    accel : numba.njit function ``accel(x, v, t, out, *args) -> None``
+        Writes accelerations (m/s^2) into ``out`` (N, 3).
+    dt : float
+        Step in s, > 0.
+    n_steps : int
+        Steps to take, >= 0.
+    t0 : float
+        Start time in s.
+    args : tuple
+        Extra arguments passed to ``accel`` after ``out``.
+
+    Returns
+    -------
+    x, v : (N, 3) arrays
+        The state at t0 + n_steps * dt (new arrays, dtype of x0).
+
+    Examples
+    --------
+    >>> import numba, numpy as np, physim
+    >>> @numba.njit
+    ... def spring(x, v, t, out):
+    ...     out[:] = -x
+    >>> x, v = physim.integrate("rk4", np.ones((1, 3)), np.zeros((1, 3)), spring, 0.01, 314)
+    >>> bool(abs(x[0, 0] + 1.0) < 1e-4)   # half a period later, x = -1
+    True
+    """
+    integrator = get(method)
+    x = _validate.points("x0", x0, copy=True)
+    v = _validate.points("v0", v0, rows=x.shape[0], copy=True).astype(x.dtype, copy=False)
+    if not isinstance(accel, numba.core.registry.CPUDispatcher):
+        raise ConfigError(f"accel must be a numba.njit function accel(x, v, t, out) (got {type(accel).__name__})")
+    dt = _validate.positive("dt", dt)
+    n_steps = _validate.integer("n_steps", n_steps, low=0)
+    t0 = _validate.number("t0", t0)
+    if not isinstance(args, tuple):
+        raise ConfigError(f"args must be a tuple (got {type(args).__name__})")
+    work, count = integrator.workspace(x)
+    _run_compiled(integrator.kernel(x.shape[0]), accel, args, x, v, t0, coefficients(dt, x.dtype),
+                  n_steps, work, count)
+    return x, v
