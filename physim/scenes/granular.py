@@ -1,0 +1,1099 @@
+"""Granular scene: the thesis's particle box, with real particle contacts, friction and a pile.
+
+Geometry (the thesis's, SI units)::
+
+        y
+        ^   emitter sphere r = 0.15 at (0, 3.5, 0): particles leave its lower half
+      4 +---------------------------+
+        |           (e)             |        box: AABB -2..2 x 0..4 x -2..2 (container)
+        |     ====[cyl z]====       |  2.2   cylinder (0, 2.2, -0.9)-(0, 2.2, 0.9), r = 0.2
+        |  =======[cyl x]=======    |  1.2   cylinder (-1, 1.2, 0)-(1, 1.2, 0),  r = 0.2
+      0 +---------------------------+--> x
+
+Every step runs one pipeline, all of it in Numba kernels::
+
+    emit (counter-based jitter)            -> new particles on the emitter's lower half
+    per substep h = dt / substeps:
+        neighbour list still valid?        -> else rebuild it from physim.grid (hashed grid)
+        "pbd": predict -> Jacobi contact projection x iterations -> v = dx/h -> velocity pass
+        "dem": one step of a physim.integrators kernel with the spring-dashpot force law
+
+Why a Verlet neighbour list.  Contacts are searched among the pairs closer than
+``2 r + skin`` at the last rebuild (a CSR list: ``start`` (N+1,), ``index``); the list stays
+valid while every particle has moved less than ``skin / 2`` since, so a settled pile rebuilds
+almost never and a pouring one about once per substep.  The rebuild positions are part of the
+state, so a checkpoint reproduces the same lists and a resumed run stays bitwise identical.
+
+Why Jacobi with gathering.  Each particle sums the corrections of all its contacts (reading
+only the previous iterate) and writes only its own row, so the kernels run in parallel with
+no races and give bitwise the same result for any thread count.  Particle-particle
+corrections are averaged (scaled by ``min(1, RELAXATION / contacts)``, Macklin et al. 2014);
+the static obstacles (walls, cylinders, emitter) are then projected exactly per particle.
+
+Inactive particles (not emitted yet) are parked far outside the box, each in its own grid
+cell, so the grid and every buffer keep one size for the whole run.
+
+See docs/physics/granular.md for the equations, the stability limits and the measurements.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import prange
+
+from .. import _validate
+from ..collide import contact_sphere_capsule, contact_sphere_in_aabb, contact_sphere_sphere
+from ..draw import Boxes, Capsules, DrawList, Spheres
+from ..errors import ConfigError
+from ..grid import HASHED_NEIGHBOUR_CELLS, CELL_MARGIN, UniformGrid, hashed_cell, hashed_neighbour_range
+from ..integrators import METHODS, coefficients
+from .base import Scene
+
+#: The thesis's box (m).
+BOX_MIN = (-2.0, 0.0, -2.0)
+BOX_MAX = (2.0, 4.0, 2.0)
+#: The two horizontal cylinders (capsules): end points (m) and radius (m).
+CAPSULE_ENDS = (((-1.0, 1.2, 0.0), (1.0, 1.2, 0.0)), ((0.0, 2.2, -0.9), (0.0, 2.2, 0.9)))
+CAPSULE_RADIUS = 0.2
+#: The spherical emitter (m).
+EMITTER_CENTER = (0.0, 3.5, 0.0)
+EMITTER_RADIUS = 0.15
+
+MODELS = ("pbd", "dem")
+#: Substeps per step when not given: PBD is stable at 1/60 s with a few, DEM must resolve
+#: every contact (about ten substeps per contact duration with the default stiffness).
+DEFAULT_SUBSTEPS = {"pbd": 8, "dem": 50}
+#: Jacobi over-relaxation of the averaged particle-particle corrections (Macklin et al. 2014).
+RELAXATION = 1.5
+#: Verlet-list skin as a fraction of the radius: pairs closer than (2 + SKIN) r are candidates.
+SKIN = 0.5
+#: Gap (fraction of the radius) between a new particle and the emitter / its lattice neighbours.
+GAP = 0.1
+#: A step whose kinetic + gravitational energy exceeds this multiple of the energy the
+#: particles entered with is diverged: both contact models only dissipate (up to PBD's
+#: overlap resolution and DEM's integration error), runaway growth crosses it within steps.
+ENERGY_BOUND = 2.0
+#: Obstacle contacts per particle: the container, the two cylinders, the emitter.
+_CONTAINER, _EMITTER = 0, 3
+N_OBSTACLES = 4
+#: Random stream ids of the counter-based emitter jitter.
+_STREAM_AZIMUTH, _STREAM_POLAR = 0, 1
+_GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+
+
+@dataclass(frozen=True)
+class GranularModel:
+    """What no step changes.
+
+    Attributes
+    ----------
+    n_particles : int
+        Particle slots N.
+    radius : float
+        Particle radius r (m).
+    mass : float
+        Particle mass m = density 4/3 pi r^3 (kg).
+    contact_model : str
+        ``"pbd"`` or ``"dem"``.
+    integrator : str
+        Time-stepping method of ``"dem"`` (a key of :data:`physim.integrators.METHODS`).
+    substeps, iterations : int
+        Substeps per step; Jacobi iterations per substep (``"pbd"``).
+    restitution : float
+        Coefficient of restitution e of every contact, in [0, 1].
+    friction, static_friction : float
+        Coulomb coefficients mu_k (sliding) and mu_s (sticking), >= 0.
+    gravity : ndarray (3,)
+        m/s^2.
+    box_min, box_max : ndarray (3,)
+        The container (m).
+    capsules : ndarray (2, 7)
+        Rows ``(ax, ay, az, bx, by, bz, radius)`` of the cylinders (m).
+    emitter_center : ndarray (3,)
+        m.
+    emitter_radius : float
+        m.
+    emitter_speed : float
+        Speed of new particles along the emitter's outward normal (m/s).
+    stiffness : float
+        DEM normal spring constant k (N/m).
+    pair_damping, wall_damping : float
+        DEM normal dashpots c = 2 zeta sqrt(m_eff k) (N s/m) for m_eff = m/2 and m.
+    pair_tangential, wall_tangential : float
+        DEM tangential viscosities below the Coulomb cap, 2 sqrt(m_eff k) (N s/m).
+    critical_dt : float
+        DEM critical substep dt_crit = pi sqrt(m / k) (s), the contact duration of a particle
+        on a wall without damping; a longer substep steps over whole contacts.
+    skin : float
+        Verlet-list skin (m).
+    emitter_slots : int
+        Directions the emitter cycles through, spaced at least one diameter apart.
+    potential_offset : float
+        max over the reachable box of g . x (m^2/s^2): the potential m (offset - g . x) >= 0.
+    seed : int
+    """
+
+    n_particles: int
+    radius: float
+    mass: float
+    contact_model: str
+    integrator: str
+    substeps: int
+    iterations: int
+    restitution: float
+    friction: float
+    static_friction: float
+    gravity: np.ndarray
+    box_min: np.ndarray
+    box_max: np.ndarray
+    capsules: np.ndarray
+    emitter_center: np.ndarray
+    emitter_radius: float
+    emitter_speed: float
+    stiffness: float
+    pair_damping: float
+    wall_damping: float
+    pair_tangential: float
+    wall_tangential: float
+    critical_dt: float
+    skin: float
+    emitter_slots: int
+    potential_offset: float
+    seed: int
+
+
+@dataclass
+class GranularState:
+    """The arrays a step changes (all saved by checkpoints).
+
+    Attributes
+    ----------
+    positions, velocities : (N, 3) float64
+        m and m/s; rows >= ``active[0]`` are parked slots not emitted yet.
+    active : (1,) int64
+        Particles emitted so far.
+    emitter_rate : (1,) float64
+        Particles per second (settable between steps, e.g. by the viewer).
+    emitter_debt : (1,) float64
+        Particles owed by the emitter (the fraction not emitted yet, or a blocked burst).
+    energy_budget : (1,) float64
+        Kinetic + gravitational energy the particles entered with (J), for the divergence bound.
+    reference_positions : (N, 3) float64
+        Positions at the last neighbour-list rebuild (m).
+    neighbours_valid : (1,) int64
+        1 while the list built at ``reference_positions`` is usable.
+    work : (K, N, 3) float64 and integrator_steps (1,) int64
+        The DEM integrator's history (K = 0 for PBD).
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    active: np.ndarray
+    emitter_rate: np.ndarray
+    emitter_debt: np.ndarray
+    energy_budget: np.ndarray
+    reference_positions: np.ndarray
+    neighbours_valid: np.ndarray
+    work: np.ndarray
+    integrator_steps: np.ndarray
+
+
+class Workspace:
+    """Scratch buffers of the step (not state: a step overwrites them before reading).
+
+    Attributes
+    ----------
+    grid : UniformGrid
+        Hashed grid of cell ``(2 + SKIN) r``.
+    start : (N+1,) int64, index : (capacity,) int64
+        CSR neighbour list: candidates of particle i are ``index[start[i]:start[i+1]]``.
+    pair_lambda : (capacity,) float64
+        Normal correction of each candidate contact in the current substep (m).
+    obstacle_lambda : (N, 4) float64
+        The same for the container, the two cylinders and the emitter.
+    previous, pre_velocities, deltas : (N, 3) float64
+        x and v at the start of the substep (after gravity), Jacobi corrections.
+    counts : (N,) int64
+        Particle contacts per particle in the current Jacobi pass.
+    built : bool
+        The list matches ``state.reference_positions``.
+    """
+
+    def __init__(self, model: GranularModel) -> None:
+        n = model.n_particles
+        self.grid = UniformGrid((2.0 * model.radius + model.skin) * (1.0 + CELL_MARGIN))
+        self.start = np.zeros(n + 1, dtype=np.int64)
+        capacity = 16 * n
+        self.index = np.zeros(capacity, dtype=np.int64)
+        self.pair_lambda = np.zeros(capacity, dtype=np.float64)
+        self.obstacle_lambda = np.zeros((n, N_OBSTACLES), dtype=np.float64)
+        self.previous = np.zeros((n, 3), dtype=np.float64)
+        self.pre_velocities = np.zeros((n, 3), dtype=np.float64)
+        self.deltas = np.zeros((n, 3), dtype=np.float64)
+        self.counts = np.zeros(n, dtype=np.int64)
+        self.built = False
+
+
+# ----------------------------------------------------------------------------------------------
+# Counter-based random numbers (splitmix64): the emitter's jitter is a pure function of
+# (seed, particle index, stream), so no generator state exists to save.
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, inline="always")
+def _uniform(seed, counter, stream):
+    """A uniform double in [0, 1) from splitmix64 of (seed, counter, stream)."""
+    z = (np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)) ^ (np.uint64(counter) * np.uint64(4) + np.uint64(stream))
+    z = z + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@numba.njit(cache=True)
+def _emitter_direction(index, slots, seed):
+    """Outward unit normal of emission ``index``: Fibonacci slot ``index % slots`` on the lower
+    half of the emitter, jittered by up to a fifth of the slot spacing (counter-based)."""
+    slot = index % slots
+    height = -(slot + 0.5) / slots  # uniform in -y: equal areas of the hemisphere
+    spacing = math.sqrt(2.0 * math.pi / slots)  # angular slot spacing on a unit hemisphere
+    height = min(max(height + 0.2 * spacing * (_uniform(seed, index, _STREAM_POLAR) - 0.5), -1.0), -0.05)
+    azimuth = slot * _GOLDEN_ANGLE + 0.2 * spacing * (_uniform(seed, index, _STREAM_AZIMUTH) - 0.5)
+    ring = math.sqrt(1.0 - height * height)
+    return ring * math.cos(azimuth), height, ring * math.sin(azimuth)
+
+
+@numba.njit(cache=True)
+def _emit(positions, velocities, active, debt, rate, dt, radius, mass, center, emitter_radius,
+          speed, slots, seed, gravity, potential_offset, budget):
+    """Emit ``rate * dt`` particles (plus any debt) at the emitter; return how many.
+
+    A new particle waits while one of the last ``slots`` emitted particles is closer than
+    (2 + GAP) r to its spawn point, so the emitter never creates overlaps.
+    """
+    n = positions.shape[0]
+    debt[0] = min(debt[0] + rate * dt, float(slots))  # a blocked emitter does not store a burst
+    shell = emitter_radius + radius * (1.0 + GAP)
+    clearance2 = (radius * (2.0 + GAP)) ** 2
+    emitted = 0
+    while debt[0] >= 1.0 and active[0] < n:
+        q = active[0]
+        dx, dy, dz = _emitter_direction(q, slots, seed)
+        px, py, pz = center[0] + shell * dx, center[1] + shell * dy, center[2] + shell * dz
+        for p in range(max(q - slots, 0), q):
+            ex, ey, ez = positions[p, 0] - px, positions[p, 1] - py, positions[p, 2] - pz
+            if ex * ex + ey * ey + ez * ez < clearance2:
+                return emitted
+        positions[q, 0], positions[q, 1], positions[q, 2] = px, py, pz
+        velocities[q, 0], velocities[q, 1], velocities[q, 2] = speed * dx, speed * dy, speed * dz
+        budget[0] += mass * (0.5 * speed * speed + potential_offset
+                             - (gravity[0] * px + gravity[1] * py + gravity[2] * pz))
+        active[0] = q + 1
+        debt[0] -= 1.0
+        emitted += 1
+    return emitted
+
+
+# ----------------------------------------------------------------------------------------------
+# Neighbour list (Verlet list over the hashed grid of physim.grid)
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(parallel=True, cache=True)
+def _scan_neighbours(positions, n, cutoff2, origin, inv_cell, table_mask, cell_start, sorted_ids,
+                     sorted_keys, write, start, index, counts):
+    """Count (``write`` False) or write the candidates j != i closer than sqrt(cutoff2)."""
+    for i in prange(n):
+        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+        cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+        found = 0
+        base = start[i] if write else 0
+        for neighbour in range(HASHED_NEIGHBOUR_CELLS):
+            first, last, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
+            for slot in range(first, last):
+                if sorted_keys[slot] != key:
+                    continue
+                j = sorted_ids[slot]
+                dx = positions[j, 0] - x
+                dy = positions[j, 1] - y
+                dz = positions[j, 2] - z
+                if j != i and j < n and dx * dx + dy * dy + dz * dz < cutoff2:
+                    if write:
+                        index[base + found] = j
+                    found += 1
+        if not write:
+            counts[i] = found
+
+
+@numba.njit(cache=True)
+def _prefix_sum(counts, n, start):
+    """``start[i] = sum(counts[:i])`` for i <= n; returns the total."""
+    total = 0
+    for i in range(n):
+        start[i] = total
+        total += counts[i]
+    start[n] = total
+    return total
+
+
+@numba.njit(cache=True)
+def _needs_rebuild(x, v, reference, n, h, half_skin):
+    """True if a particle may move more than ``half_skin`` from its rebuild position this substep."""
+    for i in range(n):
+        dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
+        speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+        if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed > half_skin:
+            return True
+    return False
+
+
+def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: Workspace,
+                        positions: np.ndarray) -> None:
+    """Build the CSR list from ``positions`` (all N rows; the parked ones are skipped)."""
+    n = int(state.active[0])
+    grid = workspace.grid.build(positions)
+    origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys = grid.arrays
+    cutoff2 = (2.0 * model.radius + model.skin) ** 2
+    scan = (positions, n, cutoff2, origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys)
+    _scan_neighbours(*scan, False, workspace.start, workspace.index, workspace.counts)
+    total = _prefix_sum(workspace.counts, n, workspace.start)
+    if total > workspace.index.shape[0]:  # rare growth (a denser pile than ever before)
+        workspace.index = np.zeros(2 * total, dtype=np.int64)
+        workspace.pair_lambda = np.zeros(2 * total, dtype=np.float64)
+    _scan_neighbours(*scan, True, workspace.start, workspace.index, workspace.counts)
+    if positions is not state.reference_positions:
+        np.copyto(state.reference_positions, positions)
+    state.neighbours_valid[0] = 1
+    workspace.built = True
+
+
+# ----------------------------------------------------------------------------------------------
+# PBD kernels (Mueller et al. 2020 "Detailed rigid body simulation with XPBD": substeps, one
+# contact projection with static friction, then a velocity pass for dynamic friction and
+# restitution; Jacobi averaging after Macklin et al. 2014 "Unified particle physics")
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(parallel=True, cache=True)
+def _predict(x, v, previous, pre_velocities, n, gravity, h):
+    """v += h g; remember x and v; x += h v (symplectic Euler prediction)."""
+    for i in prange(n):
+        for k in range(3):
+            v[i, k] += h * gravity[k]
+            pre_velocities[i, k] = v[i, k]
+            previous[i, k] = x[i, k]
+            x[i, k] += h * v[i, k]
+
+
+@numba.njit(parallel=True, cache=True)
+def _solve_pair_positions(x, previous, n, start, index, pair_lambda, radius, static_friction,
+                          deltas, counts):
+    """Jacobi pass: each particle gathers half of every overlap (equal masses) plus static
+    friction (cancel the relative tangential displacement while it is below mu_s * lambda)."""
+    diameter2 = 4.0 * radius * radius
+    for i in prange(n):
+        xi = (x[i, 0], x[i, 1], x[i, 2])
+        sx = sy = sz = 0.0
+        found = 0
+        for slot in range(start[i], start[i + 1]):
+            j = index[slot]
+            rx, ry, rz = xi[0] - x[j, 0], xi[1] - x[j, 1], xi[2] - x[j, 2]
+            if rx * rx + ry * ry + rz * rz >= diameter2:
+                continue
+            hit, normal, depth, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
+            if not hit:
+                continue
+            nx, ny, nz = normal
+            pair_lambda[slot] += depth
+            sx += 0.5 * depth * nx
+            sy += 0.5 * depth * ny
+            sz += 0.5 * depth * nz
+            # relative displacement in this substep, tangential part
+            ux = (xi[0] - previous[i, 0]) - (x[j, 0] - previous[j, 0])
+            uy = (xi[1] - previous[i, 1]) - (x[j, 1] - previous[j, 1])
+            uz = (xi[2] - previous[i, 2]) - (x[j, 2] - previous[j, 2])
+            un = ux * nx + uy * ny + uz * nz
+            tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
+            if math.sqrt(tx * tx + ty * ty + tz * tz) < static_friction * pair_lambda[slot]:
+                sx -= 0.5 * tx
+                sy -= 0.5 * ty
+                sz -= 0.5 * tz
+            found += 1
+        deltas[i, 0], deltas[i, 1], deltas[i, 2] = sx, sy, sz
+        counts[i] = found
+
+
+@numba.njit(cache=True, inline="always")
+def _obstacle_contact(k, x, y, z, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
+    """Contact (hit, normal, depth) of a particle with obstacle ``k`` (container, cylinders, emitter)."""
+    center = (x, y, z)
+    if k == _CONTAINER:
+        hit, normal, depth, _ = contact_sphere_in_aabb(center, radius, box_min, box_max)
+    elif k == _EMITTER:
+        hit, normal, depth, _ = contact_sphere_sphere(center, radius, emitter_center, emitter_radius)
+    else:
+        c = capsules[k - 1]
+        hit, normal, depth, _ = contact_sphere_capsule(center, radius, (c[0], c[1], c[2]),
+                                                       (c[3], c[4], c[5]), c[6])
+    return hit, normal, depth
+
+
+@numba.njit(parallel=True, cache=True)
+def _apply_positions(x, previous, n, deltas, counts, obstacle_lambda, radius, static_friction,
+                     box_min, box_max, capsules, emitter_center, emitter_radius):
+    """Add the averaged pair corrections, then project each obstacle exactly with static friction."""
+    for i in prange(n):
+        if counts[i] > 0:
+            scale = min(1.0, RELAXATION / counts[i])
+            for k in range(3):
+                x[i, k] += scale * deltas[i, k]
+        for k in range(N_OBSTACLES):
+            hit, normal, depth = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                                   capsules, emitter_center, emitter_radius)
+            if not hit:
+                continue
+            nx, ny, nz = normal
+            x[i, 0] += depth * nx
+            x[i, 1] += depth * ny
+            x[i, 2] += depth * nz
+            obstacle_lambda[i, k] += depth
+            ux, uy, uz = x[i, 0] - previous[i, 0], x[i, 1] - previous[i, 1], x[i, 2] - previous[i, 2]
+            un = ux * nx + uy * ny + uz * nz
+            tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
+            if math.sqrt(tx * tx + ty * ty + tz * tz) < static_friction * obstacle_lambda[i, k]:
+                x[i, 0] -= tx
+                x[i, 1] -= ty
+                x[i, 2] -= tz
+
+
+@numba.njit(parallel=True, cache=True)
+def _update_velocities(x, v, previous, n, inv_h):
+    """v = (x - x_previous) / h."""
+    for i in prange(n):
+        for k in range(3):
+            v[i, k] = (x[i, k] - previous[i, k]) * inv_h
+
+
+@numba.njit(cache=True, inline="always")
+def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitution, friction, rest_speed):
+    """Velocity change (normal part, friction part) of a contact that was active this substep.
+
+    Friction: remove up to mu_k * lambda / h of the tangential velocity (the Coulomb impulse of
+    the normal force lambda / h^2 over h).  Restitution: set the normal velocity to -e times the
+    pre-solve one, with e = 0 below ``rest_speed`` = 2 |g| h so resting contacts do not bounce.
+    """
+    vn = vx * nx + vy * ny + vz * nz
+    tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+    tangential = math.sqrt(tx * tx + ty * ty + tz * tz)
+    fx = fy = fz = 0.0
+    if tangential > 0.0:
+        scale = -min(friction * lam / h, tangential) / tangential
+        fx, fy, fz = scale * tx, scale * ty, scale * tz
+    e = restitution if -pre_normal > rest_speed else 0.0
+    target = max(-e * pre_normal, 0.0)
+    return (target - vn) * nx, (target - vn) * ny, (target - vn) * nz, fx, fy, fz
+
+
+@numba.njit(parallel=True, cache=True)
+def _solve_pair_velocities(x, v, pre_velocities, n, start, index, pair_lambda, radius, h,
+                           restitution, friction, rest_speed, deltas, counts):
+    """Jacobi velocity pass over the particle contacts active in this substep.
+
+    The normal parts are averaged like the positions; the friction parts are summed, each
+    capped by its own Coulomb impulse, so friction on a particle bed keeps its full strength.
+    """
+    for i in prange(n):
+        xi = (x[i, 0], x[i, 1], x[i, 2])
+        ax = ay = az = 0.0
+        fx = fy = fz = 0.0
+        found = 0
+        for slot in range(start[i], start[i + 1]):
+            lam = pair_lambda[slot]
+            if lam <= 0.0:
+                continue
+            j = index[slot]
+            _, normal, _, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
+            nx, ny, nz = normal
+            pre_normal = ((pre_velocities[i, 0] - pre_velocities[j, 0]) * nx
+                          + (pre_velocities[i, 1] - pre_velocities[j, 1]) * ny
+                          + (pre_velocities[i, 2] - pre_velocities[j, 2]) * nz)
+            dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
+                nx, ny, nz, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], pre_normal, lam, h,
+                restitution, friction, rest_speed)
+            ax += 0.5 * dnx
+            ay += 0.5 * dny
+            az += 0.5 * dnz
+            fx += 0.5 * dfx
+            fy += 0.5 * dfy
+            fz += 0.5 * dfz
+            found += 1
+        scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
+        deltas[i, 0] = scale * ax + fx
+        deltas[i, 1] = scale * ay + fy
+        deltas[i, 2] = scale * az + fz
+        counts[i] = found
+
+
+@numba.njit(parallel=True, cache=True)
+def _apply_velocities(x, v, pre_velocities, n, deltas, obstacle_lambda, radius, h, restitution,
+                      friction, rest_speed, box_min, box_max, capsules, emitter_center, emitter_radius):
+    """Add the pair velocity changes, then apply each active obstacle contact exactly."""
+    for i in prange(n):
+        for k in range(3):
+            v[i, k] += deltas[i, k]
+        for k in range(N_OBSTACLES):
+            lam = obstacle_lambda[i, k]
+            if lam <= 0.0:
+                continue
+            _, normal, _ = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                             capsules, emitter_center, emitter_radius)
+            nx, ny, nz = normal
+            pre_normal = pre_velocities[i, 0] * nx + pre_velocities[i, 1] * ny + pre_velocities[i, 2] * nz
+            dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
+                nx, ny, nz, v[i, 0], v[i, 1], v[i, 2], pre_normal, lam, h, restitution, friction, rest_speed)
+            v[i, 0] += dnx + dfx
+            v[i, 1] += dny + dfy
+            v[i, 2] += dnz + dfz
+
+
+@numba.njit(cache=True)
+def _pbd_substeps(x, v, n, previous, pre_velocities, deltas, counts, obstacle_lambda, start, index,
+                  pair_lambda, reference, gravity, radius, restitution, friction, static_friction,
+                  box_min, box_max, capsules, emitter_center, emitter_radius, h, iterations,
+                  first, substeps, half_skin, fresh_list):
+    """Run substeps ``first..substeps-1``; return the first one that needs a new neighbour list."""
+    g = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
+    rest_speed = 2.0 * g * h
+    for s in range(first, substeps):
+        if not (fresh_list and s == first) and _needs_rebuild(x, v, reference, n, h, half_skin):
+            return s
+        _predict(x, v, previous, pre_velocities, n, gravity, h)
+        pair_lambda[:start[n]] = 0.0
+        obstacle_lambda[:n] = 0.0
+        for _ in range(iterations):
+            _solve_pair_positions(x, previous, n, start, index, pair_lambda, radius, static_friction,
+                                  deltas, counts)
+            _apply_positions(x, previous, n, deltas, counts, obstacle_lambda, radius, static_friction,
+                             box_min, box_max, capsules, emitter_center, emitter_radius)
+        _update_velocities(x, v, previous, n, 1.0 / h)
+        _solve_pair_velocities(x, v, pre_velocities, n, start, index, pair_lambda, radius, h,
+                               restitution, friction, rest_speed, deltas, counts)
+        _apply_velocities(x, v, pre_velocities, n, deltas, obstacle_lambda, radius, h, restitution,
+                          friction, rest_speed, box_min, box_max, capsules, emitter_center, emitter_radius)
+    return substeps
+
+
+# ----------------------------------------------------------------------------------------------
+# DEM force law (linear spring-dashpot normal force, Coulomb-capped viscous tangential force)
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, inline="always")
+def _dem_force(nx, ny, nz, depth, vx, vy, vz, stiffness, damping, tangential_viscosity, friction):
+    """Force (N) on the particle of a contact with unit normal n (towards it), overlap ``depth``
+    and relative velocity v: F = (k depth - c v_n) n - min(gamma |v_t|, mu F_n) v_t / |v_t|."""
+    vn = vx * nx + vy * ny + vz * nz
+    normal_force = stiffness * depth - damping * vn
+    fx, fy, fz = normal_force * nx, normal_force * ny, normal_force * nz
+    tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+    tangential = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if tangential > 0.0:
+        scale = -min(tangential_viscosity * tangential, friction * max(normal_force, 0.0)) / tangential
+        fx += scale * tx
+        fy += scale * ty
+        fz += scale * tz
+    return fx, fy, fz
+
+
+@numba.njit(parallel=True, cache=True)
+def dem_accelerations(x, v, t, out, start, index, radius, inv_mass, gravity, stiffness, pair_damping,
+                      wall_damping, pair_tangential, wall_tangential, friction, box_min, box_max,
+                      capsules, emitter_center, emitter_radius):
+    """Accelerations (m/s^2) of the DEM model: gravity plus every contact force over m.
+
+    The ``accel(x, v, t, out, *args)`` of :mod:`physim.integrators`.  ``x``, ``v`` (n, 3) are the
+    active particles; each one gathers its own forces from the CSR list (``start``, ``index``),
+    and the pair force is computed bitwise antisymmetrically (n_ji = -n_ij, v_ji = -v_ij), so
+    the total momentum changes only by rounding.
+    """
+    diameter2 = 4.0 * radius * radius
+    for i in prange(x.shape[0]):
+        xi = (x[i, 0], x[i, 1], x[i, 2])
+        fx = fy = fz = 0.0
+        for slot in range(start[i], start[i + 1]):
+            j = index[slot]
+            rx, ry, rz = xi[0] - x[j, 0], xi[1] - x[j, 1], xi[2] - x[j, 2]
+            if rx * rx + ry * ry + rz * rz >= diameter2:
+                continue
+            hit, normal, depth, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
+            if not hit:
+                continue
+            cx, cy, cz = _dem_force(normal[0], normal[1], normal[2], depth, v[i, 0] - v[j, 0],
+                                    v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], stiffness, pair_damping,
+                                    pair_tangential, friction)
+            fx += cx
+            fy += cy
+            fz += cz
+        for k in range(N_OBSTACLES):
+            hit, normal, depth = _obstacle_contact(k, xi[0], xi[1], xi[2], radius, box_min, box_max,
+                                                   capsules, emitter_center, emitter_radius)
+            if hit:
+                cx, cy, cz = _dem_force(normal[0], normal[1], normal[2], depth, v[i, 0], v[i, 1], v[i, 2],
+                                        stiffness, wall_damping, wall_tangential, friction)
+                fx += cx
+                fy += cy
+                fz += cz
+        out[i, 0] = gravity[0] + inv_mass * fx
+        out[i, 1] = gravity[1] + inv_mass * fy
+        out[i, 2] = gravity[2] + inv_mass * fz
+
+
+@numba.njit
+def _dem_substeps(kernel, accel, args, x, v, c, work, integrator_steps, reference, h, first, substeps,
+                  half_skin, fresh_list):
+    """Run integrator substeps ``first..substeps-1``; return the first needing a new list.
+
+    Not cached: it takes the integrator kernel as an argument (see physim.integrators).
+    """
+    n = x.shape[0]
+    for s in range(first, substeps):
+        if not (fresh_list and s == first) and _needs_rebuild(x, v, reference, n, h, half_skin):
+            return s
+        kernel(accel, args, x, v, 0.0, c, work, integrator_steps)
+    return substeps
+
+
+# ----------------------------------------------------------------------------------------------
+# Measurements
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True)
+def _energies(x, v, n, mass, gravity, potential_offset):
+    """(kinetic, gravitational) energy of the first n particles (J), summed serially."""
+    kinetic = 0.0
+    potential = 0.0
+    for i in range(n):
+        kinetic += v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+        potential += potential_offset - (gravity[0] * x[i, 0] + gravity[1] * x[i, 1] + gravity[2] * x[i, 2])
+    return 0.5 * mass * kinetic, mass * potential
+
+
+@numba.njit(parallel=True, cache=True)
+def _obstacle_depths(x, n, radius, box_min, box_max, capsules, emitter_center, emitter_radius, out):
+    """Penetration depth (m, 0 when apart) of every particle into each obstacle: out (n, 4)."""
+    for i in prange(n):
+        for k in range(N_OBSTACLES):
+            hit, _, depth = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                              capsules, emitter_center, emitter_radius)
+            out[i, k] = depth if hit else 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Builder
+# ----------------------------------------------------------------------------------------------
+
+def _restitution_damping_ratio(restitution: float) -> float:
+    """zeta of a linear spring-dashpot whose coefficient of restitution is e:
+    e = exp(-zeta pi / sqrt(1 - zeta^2))  <=>  zeta = -ln e / sqrt(pi^2 + ln^2 e)."""
+    if restitution <= 0.0:
+        return 1.0
+    log_e = math.log(restitution)
+    return -log_e / math.sqrt(math.pi ** 2 + log_e ** 2)
+
+
+def build_granular(n_particles: int = 2000, radius: float = 0.05, density: float = 2500.0,
+                   restitution: float = 0.3, friction: float = 0.5, static_friction: float | None = None,
+                   model: str = "pbd", integrator: str = "ab2", substeps: int | None = None,
+                   iterations: int = 2, stiffness: float = 1.0e6, emitter_speed: float = 1.0,
+                   gravity=(0.0, -9.81, 0.0), seed: int = 0) -> GranularModel:
+    """Validate the parameters and build the frozen :class:`GranularModel` (see :class:`Granular`)."""
+    n_particles = _validate.integer("n_particles", n_particles, low=1, high=10_000_000)
+    radius = _validate.positive("radius", radius, high=0.5)
+    density = _validate.positive("density", density)
+    restitution = _validate.number("restitution", restitution, low=0.0, high=1.0)
+    friction = _validate.number("friction", friction, low=0.0, high=10.0)
+    static_friction = friction if static_friction is None else _validate.number(
+        "static_friction", static_friction, low=0.0, high=10.0)
+    model = _validate.choice("model", model, MODELS)
+    integrator = _validate.choice("integrator", integrator, METHODS)
+    substeps = DEFAULT_SUBSTEPS[model] if substeps is None else _validate.integer(
+        "substeps", substeps, low=1, high=100_000)
+    iterations = _validate.integer("iterations", iterations, low=1, high=1000)
+    stiffness = _validate.positive("stiffness", stiffness)
+    emitter_speed = _validate.number("emitter_speed", emitter_speed, low=0.0, high=100.0)
+    gravity = _validate.vector("gravity", gravity)
+    seed = _validate.integer("seed", seed, low=0, high=2**63 - 1)
+
+    mass = density * 4.0 / 3.0 * math.pi * radius ** 3
+    zeta = _restitution_damping_ratio(restitution)
+    pair_critical = 2.0 * math.sqrt(0.5 * mass * stiffness)
+    wall_critical = 2.0 * math.sqrt(mass * stiffness)
+    box_min, box_max = np.array(BOX_MIN), np.array(BOX_MAX)
+    corners = np.array([[a, b, c] for a in (box_min[0] + radius, box_max[0] - radius)
+                        for b in (box_min[1] + radius, box_max[1] - radius)
+                        for c in (box_min[2] + radius, box_max[2] - radius)])
+    shell = EMITTER_RADIUS + radius * (1.0 + GAP)
+    slots = max(1, int(2.0 * math.pi * shell ** 2 / (radius * (2.0 + GAP)) ** 2 * 0.8))
+    capsules = np.array([[*a, *b, CAPSULE_RADIUS] for a, b in CAPSULE_ENDS])
+    return GranularModel(
+        n_particles=n_particles, radius=radius, mass=mass, contact_model=model, integrator=integrator,
+        substeps=substeps, iterations=iterations, restitution=restitution, friction=friction,
+        static_friction=static_friction, gravity=gravity, box_min=box_min, box_max=box_max,
+        capsules=capsules, emitter_center=np.array(EMITTER_CENTER), emitter_radius=EMITTER_RADIUS,
+        emitter_speed=emitter_speed, stiffness=stiffness, pair_damping=zeta * pair_critical,
+        wall_damping=zeta * wall_critical, pair_tangential=pair_critical, wall_tangential=wall_critical,
+        critical_dt=math.pi * math.sqrt(mass / stiffness), skin=SKIN * radius, emitter_slots=slots,
+        potential_offset=float(np.max(corners @ gravity)), seed=seed)
+
+
+def _clear_of_obstacles(model: GranularModel, points: np.ndarray, clearance: float) -> np.ndarray:
+    """Mask of the points at least ``clearance`` (m) from both cylinders and the emitter."""
+    depths = np.zeros((points.shape[0], N_OBSTACLES))
+    _obstacle_depths(points, points.shape[0], clearance, model.box_min, model.box_max, model.capsules,
+                     model.emitter_center, model.emitter_radius, depths)
+    return np.all(depths[:, 1:] <= 0.0, axis=1)
+
+
+def prefill_positions(model: GranularModel) -> np.ndarray:
+    """A jittered block of N particles standing on the floor, centred in the box.
+
+    Lattice spacing (2 + 2 GAP) r with jitter of +-GAP/2 r per axis, so no two particles touch.
+    The footprint is the smallest centred square whose layers below the lowest cylinder hold N
+    particles (at most the whole floor, then layers continue upwards around the obstacles).
+
+    Raises
+    ------
+    ConfigError
+        If N particles do not fit into the box.
+    """
+    r = model.radius
+    spacing = r * (2.0 + 2.0 * GAP)
+    inner_min = model.box_min + r * (1.0 + GAP)
+    inner_max = model.box_max - r * (1.0 + GAP)
+    across = int(math.floor(min(inner_max[0] - inner_min[0], inner_max[2] - inner_min[2]) / spacing)) + 1
+    lowest_obstacle = min(model.capsules[:, 1].min() - model.capsules[:, 6].max(),
+                          model.emitter_center[1] - model.emitter_radius)
+    layers_below = max(1, int(math.floor((lowest_obstacle - r - inner_min[1]) / spacing)) + 1)
+    side = min(across, int(math.ceil(math.sqrt(model.n_particles / layers_below))))
+    layers = int(math.floor((inner_max[1] - inner_min[1]) / spacing)) + 1
+    offsets = (np.arange(side) - 0.5 * (side - 1)) * spacing
+    centre = 0.5 * (model.box_min + model.box_max)
+    gx, gy, gz = np.meshgrid(centre[0] + offsets, inner_min[1] + np.arange(layers) * spacing,
+                             centre[2] + offsets, indexing="ij")
+    order = np.lexsort((gz.ravel(), gx.ravel(), gy.ravel()))  # layer by layer from the floor
+    sites = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)[order]
+    sites = sites[_clear_of_obstacles(model, sites, r * (1.0 + GAP))]
+    if sites.shape[0] < model.n_particles:
+        raise ConfigError(f"n_particles must be at most {sites.shape[0]} to prefill the box with "
+                          f"radius {r:g} m (got {model.n_particles})")
+    rng = np.random.default_rng(model.seed)
+    jitter = rng.uniform(-0.5 * GAP * r, 0.5 * GAP * r, size=(model.n_particles, 3))
+    return np.ascontiguousarray(sites[:model.n_particles] + jitter)
+
+
+def parking_positions(model: GranularModel, n: int) -> np.ndarray:
+    """Where the not-yet-emitted slots wait: far below the box, one grid cell each (m)."""
+    cell = 2.0 * (2.0 * model.radius + model.skin)
+    slots = np.arange(n, dtype=np.float64)
+    return np.stack([model.box_min[0] - 10.0 - cell * slots, np.full(n, model.box_min[1] - 10.0),
+                     np.full(n, model.box_min[2] - 10.0)], axis=1)
+
+
+# ----------------------------------------------------------------------------------------------
+# The step
+# ----------------------------------------------------------------------------------------------
+
+def step(model: GranularModel, state: GranularState, dt: float, workspace: Workspace) -> None:
+    """Advance ``state`` by ``dt`` seconds: emit, then ``model.substeps`` substeps.
+
+    Raises
+    ------
+    ConfigError
+        For ``"dem"`` when the substep dt / substeps exceeds ``model.critical_dt`` (nothing
+        is changed then).
+    """
+    h = dt / model.substeps
+    if model.contact_model == "dem" and h > model.critical_dt:
+        raise ConfigError(
+            f"substep dt/substeps = {h:.3g} s exceeds the DEM critical time step dt_crit = pi sqrt(m/k) "
+            f"= {model.critical_dt:.3g} s (m = {model.mass:.3g} kg, k = {model.stiffness:.3g} N/m); "
+            f"use substeps >= {math.ceil(dt / model.critical_dt)}")
+    emitted = _emit(state.positions, state.velocities, state.active, state.emitter_debt,
+                    float(state.emitter_rate[0]), dt, model.radius, model.mass, model.emitter_center,
+                    model.emitter_radius, model.emitter_speed, model.emitter_slots, model.seed,
+                    model.gravity, model.potential_offset, state.energy_budget)
+    if emitted:
+        state.neighbours_valid[0] = 0
+        state.integrator_steps[0] = 0  # the multistep history restarts (new particles have none)
+    n = int(state.active[0])
+    if n == 0:
+        return
+    half_skin = 0.5 * model.skin
+    done = 0
+    while done < model.substeps:
+        fresh = False
+        if state.neighbours_valid[0] == 0:
+            _rebuild_neighbours(model, state, workspace, state.positions)
+            fresh = True  # the first substep runs on it even if a particle is faster than skin/2h
+        elif not workspace.built:  # after a load: the same list the uninterrupted run has
+            _rebuild_neighbours(model, state, workspace, state.reference_positions)
+        done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
+        if done < model.substeps:
+            state.neighbours_valid[0] = 0
+
+
+def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int:
+    x, v = state.positions, state.velocities
+    if model.contact_model == "pbd":
+        return _pbd_substeps(x, v, n, workspace.previous, workspace.pre_velocities, workspace.deltas,
+                             workspace.counts, workspace.obstacle_lambda, workspace.start, workspace.index,
+                             workspace.pair_lambda, state.reference_positions, model.gravity, model.radius,
+                             model.restitution, model.friction, model.static_friction, model.box_min,
+                             model.box_max, model.capsules, model.emitter_center, model.emitter_radius,
+                             h, model.iterations, first, model.substeps, half_skin, fresh)
+    method = METHODS[model.integrator]
+    args = (workspace.start, workspace.index, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
+            model.pair_damping, model.wall_damping, model.pair_tangential, model.wall_tangential,
+            model.friction, model.box_min, model.box_max, model.capsules, model.emitter_center,
+            model.emitter_radius)
+    return _dem_substeps(method.kernel(n), dem_accelerations, args, x[:n], v[:n], coefficients(h, x.dtype),
+                         state.work[:, :n], state.integrator_steps, state.reference_positions, h, first,
+                         model.substeps, half_skin, fresh)
+
+
+# ----------------------------------------------------------------------------------------------
+# The scene
+# ----------------------------------------------------------------------------------------------
+
+class Granular(Scene):
+    """The thesis's granular box: particles poured from a spherical emitter (or prefilled) onto
+    two cylinders and the floor, colliding with each other, with friction and restitution.
+
+    Parameters
+    ----------
+    n_particles : int
+        Particle slots N (default 2000).  They are emitted over time, or all placed at once
+        with ``prefill``.
+    radius : float
+        Particle radius r (m, default 0.05).
+    density : float
+        kg/m^3 (default 2500, glass); the mass is density 4/3 pi r^3 (1.31 kg by default).
+    emitter_rate : float
+        Particles per second the emitter releases (default 150).  Settable between steps via
+        :attr:`emitter_rate`; kept in the state, so checkpoints carry it.
+    emitter_speed : float
+        Initial speed along the emitter's outward normal (m/s, default 1).
+    restitution : float
+        Coefficient of restitution e in [0, 1] of every contact (default 0.3).
+    friction : float
+        Coulomb coefficient mu of sliding friction (default 0.5).
+    static_friction : float or None
+        Coulomb coefficient of sticking friction mu_s (default: ``friction``).
+    model : {"pbd", "dem"}
+        ``"pbd"``: position-based contact projection (stable at 1/60 s with a few substeps,
+        default).  ``"dem"``: spring-dashpot forces through ``integrator``.
+    integrator : str
+        The :mod:`physim.integrators` method of ``"dem"`` (default ``"ab2"``, the thesis's).
+        ``"pbd"`` always predicts with symplectic Euler, which its projection is built on.
+    substeps : int or None
+        Substeps per step (default 8 for pbd, 50 for dem).  For dem the substep must not
+        exceed ``critical_dt`` = pi sqrt(m/k): :meth:`step` raises ConfigError otherwise.
+    iterations : int
+        Jacobi iterations per substep (pbd, default 2).
+    stiffness : float
+        DEM normal spring constant k (N/m, default 1e6: dt_crit = 3.6 ms at the default mass).
+    gravity : 3 floats
+        m/s^2 (default (0, -9.81, 0)).
+    prefill : bool
+        Start with all particles as a jittered block on the floor instead of pouring.
+    seed : int
+        Seeds the prefill jitter and the emitter's counter-based jitter.
+
+    Attributes
+    ----------
+    model : GranularModel
+    state : GranularState
+    critical_dt : float
+        The DEM critical substep (s).
+    """
+
+    scene_name = "granular"
+
+    def __init__(self, n_particles: int = 2000, radius: float = 0.05, density: float = 2500.0,
+                 emitter_rate: float = 150.0, emitter_speed: float = 1.0, restitution: float = 0.3,
+                 friction: float = 0.5, static_friction: float | None = None, model: str = "pbd",
+                 integrator: str = "ab2", substeps: int | None = None, iterations: int = 2,
+                 stiffness: float = 1.0e6, gravity=(0.0, -9.81, 0.0), prefill: bool = False,
+                 seed: int = 0) -> None:
+        self.model = build_granular(n_particles=n_particles, radius=radius, density=density,
+                                    restitution=restitution, friction=friction,
+                                    static_friction=static_friction, model=model, integrator=integrator,
+                                    substeps=substeps, iterations=iterations, stiffness=stiffness,
+                                    emitter_speed=emitter_speed, gravity=gravity, seed=seed)
+        self._initial_rate = _validate.number("emitter_rate", emitter_rate, low=0.0, high=1.0e6)
+        if not isinstance(prefill, (bool, np.bool_)):
+            raise ConfigError(f"prefill must be True or False (got {prefill!r})")
+        self._prefill = bool(prefill)
+        m = self.model
+        self.params = {
+            "n_particles": m.n_particles, "radius": m.radius, "density": float(density),
+            "emitter_rate": self._initial_rate, "emitter_speed": m.emitter_speed,
+            "restitution": m.restitution, "friction": m.friction, "static_friction": m.static_friction,
+            "model": m.contact_model, "integrator": m.integrator, "substeps": m.substeps,
+            "iterations": m.iterations, "stiffness": m.stiffness, "gravity": m.gravity.tolist(),
+            "prefill": self._prefill, "seed": m.seed,
+        }
+        self.workspace = Workspace(m)
+        self._start()
+
+    # --- Scene interface ----------------------------------------------------------------------
+    def _initial_state(self) -> GranularState:
+        m = self.model
+        n = m.n_particles
+        positions = parking_positions(m, n)
+        active = 0
+        if self._prefill:
+            positions = prefill_positions(m)
+            active = n
+        work_arrays = METHODS[m.integrator].work_arrays if m.contact_model == "dem" else 0
+        state = GranularState(
+            positions=positions, velocities=np.zeros((n, 3)), active=np.array([active], dtype=np.int64),
+            emitter_rate=np.array([self._initial_rate]), emitter_debt=np.zeros(1), energy_budget=np.zeros(1),
+            reference_positions=positions.copy(), neighbours_valid=np.zeros(1, dtype=np.int64),
+            work=np.zeros((work_arrays, n, 3)), integrator_steps=np.zeros(1, dtype=np.int64))
+        kinetic, potential = _energies(state.positions, state.velocities, active, m.mass, m.gravity,
+                                       m.potential_offset)
+        state.energy_budget[0] = kinetic + potential
+        self.workspace.built = False
+        return state
+
+    def _advance(self, dt: float) -> None:
+        step(self.model, self.state, dt, self.workspace)
+
+    def _divergence(self) -> str | None:
+        """Non-finite values, or kinetic + gravitational energy above ENERGY_BOUND (2) times the
+        energy the particles entered with plus the energy of lifting each by one radius.
+
+        Both contact models only remove energy (restitution <= 1, friction); a numerical
+        instability grows it exponentially and crosses the bound within a few steps.
+        """
+        reason = super()._divergence()
+        if reason is not None:
+            return reason
+        m = self.model
+        n = int(self.state.active[0])
+        kinetic, potential = _energies(self.state.positions, self.state.velocities, n, m.mass, m.gravity,
+                                       m.potential_offset)
+        slack = n * m.mass * float(np.linalg.norm(m.gravity)) * m.radius
+        bound = ENERGY_BOUND * float(self.state.energy_budget[0]) + slack
+        if kinetic + potential > bound:
+            return (f"kinetic + gravitational energy {kinetic + potential:.6g} J exceeds the bound "
+                    f"{bound:.6g} J ({ENERGY_BOUND:g} x the {self.state.energy_budget[0]:.6g} J the "
+                    "particles entered with, plus one radius of lift each)")
+        return None
+
+    def energy(self) -> dict[str, float]:
+        """Energies in J: kinetic, potential (gravity above the lowest reachable centre, plus the
+        DEM springs' 1/2 k overlap^2), total; also ``gravitational`` and ``elastic`` alone."""
+        m = self.model
+        n = int(self.state.active[0])
+        kinetic, gravitational = _energies(self.state.positions, self.state.velocities, n, m.mass,
+                                           m.gravity, m.potential_offset)
+        elastic = 0.0
+        if m.contact_model == "dem":
+            pair, obstacle = self._overlaps()
+            elastic = 0.5 * m.stiffness * (float(np.sum(pair ** 2)) + float(np.sum(obstacle ** 2)))
+        potential = gravitational + elastic
+        return {"kinetic": kinetic, "potential": potential, "total": kinetic + potential,
+                "gravitational": gravitational, "elastic": elastic}
+
+    def draw(self) -> DrawList:
+        """The box (wire), the two cylinders, the emitter, and the particles coloured by speed
+        (blue at rest to red at the speed of a fall through the whole box)."""
+        m = self.model
+        speed = np.linalg.norm(self.velocities, axis=1)
+        fastest = math.sqrt(2.0 * max(float(np.linalg.norm(m.gravity)), 1e-9) * float(m.box_max[1] - m.box_min[1]))
+        ratio = np.clip(speed / fastest, 0.0, 1.0)[:, None]
+        slow, fast = np.array([0.15, 0.35, 0.9]), np.array([0.95, 0.25, 0.1])
+        colors = slow + ratio * (fast - slow)
+        return DrawList(
+            spheres=[Spheres(self.positions, m.radius, colors),
+                     Spheres(m.emitter_center[None, :], np.array([m.emitter_radius]), np.array([[0.7, 0.7, 0.7]]))],
+            capsules=[Capsules(m.capsules[:, 0:3], m.capsules[:, 3:6], m.capsules[:, 6])],
+            boxes=[Boxes(m.box_min[None, :], m.box_max[None, :], wire=True)])
+
+    # --- Granular specifics -------------------------------------------------------------------
+    @property
+    def positions(self) -> np.ndarray:
+        """(n, 3) view of the emitted particles' positions (m)."""
+        return self.state.positions[: int(self.state.active[0])]
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(n, 3) view of the emitted particles' velocities (m/s)."""
+        return self.state.velocities[: int(self.state.active[0])]
+
+    @property
+    def critical_dt(self) -> float:
+        """The DEM critical substep pi sqrt(m/k) (s)."""
+        return self.model.critical_dt
+
+    @property
+    def emitter_rate(self) -> float:
+        """Particles per second; setting it takes effect at the next step."""
+        return float(self.state.emitter_rate[0])
+
+    @emitter_rate.setter
+    def emitter_rate(self, value: float) -> None:
+        self.state.emitter_rate[0] = _validate.number("emitter_rate", value, low=0.0, high=1.0e6)
+
+    def place(self, positions, velocities=None) -> None:
+        """Replace the particles by ``positions`` (n, 3) m and ``velocities`` (n, 3) m/s, n <= N.
+
+        The remaining slots stay free for the emitter.  Positions must lie in the box; the
+        integrator history and the neighbour list restart, and the energy budget of the
+        divergence bound becomes the new particles' energy.
+        """
+        m = self.model
+        positions = _validate.points("positions", positions)
+        n = positions.shape[0]
+        if n > m.n_particles:
+            raise ConfigError(f"positions must have at most n_particles = {m.n_particles} rows (got {n})")
+        velocities = np.zeros((n, 3)) if velocities is None else _validate.points("velocities", velocities, rows=n)
+        if np.any(positions < m.box_min) or np.any(positions > m.box_max):
+            raise ConfigError(f"positions must lie inside the box {m.box_min.tolist()} .. {m.box_max.tolist()}")
+        state = self.state
+        state.positions[:] = parking_positions(m, m.n_particles)
+        state.positions[:n] = positions
+        state.velocities[:] = 0.0
+        state.velocities[:n] = velocities
+        state.active[0] = n
+        state.work[:] = 0.0
+        state.integrator_steps[0] = 0
+        state.neighbours_valid[0] = 0
+        kinetic, potential = _energies(state.positions, state.velocities, n, m.mass, m.gravity,
+                                       m.potential_offset)
+        state.energy_budget[0] = kinetic + potential
+
+    def penetrations(self) -> dict[str, float]:
+        """Deepest overlap (m, 0 if none) between particles and of particles into the walls
+        (outside the box), the cylinders and the emitter, at the current state."""
+        pair, obstacle = self._overlaps()
+        deepest = obstacle.max(axis=0) if obstacle.shape[0] else np.zeros(N_OBSTACLES)
+        return {"particles": float(pair.max()) if pair.size else 0.0, "walls": float(deepest[_CONTAINER]),
+                "cylinders": float(deepest[1:_EMITTER].max()), "emitter": float(deepest[_EMITTER])}
+
+    def _overlaps(self) -> tuple[np.ndarray, np.ndarray]:
+        """Overlap (m) of every touching particle pair (M,) and of each particle with each
+        obstacle (n, 4), from a fresh physim.grid.pairs search."""
+        from ..grid import pairs
+
+        m = self.model
+        x = self.positions
+        touching = pairs(x, 2.0 * m.radius) if x.shape[0] > 1 else np.zeros((0, 2), dtype=np.int64)
+        pair = 2.0 * m.radius - np.linalg.norm(x[touching[:, 0]] - x[touching[:, 1]], axis=1)
+        obstacle = np.zeros((x.shape[0], N_OBSTACLES))
+        _obstacle_depths(x, x.shape[0], m.radius, m.box_min, m.box_max, m.capsules, m.emitter_center,
+                         m.emitter_radius, obstacle)
+        return pair, obstacle
