@@ -86,7 +86,7 @@ def dtype(name: str, value: object) -> np.dtype:
         result = np.dtype(value)  # type: ignore[arg-type]
     except TypeError:
         result = None
-    if result not in FLOAT_DTYPES:
+    if result is None or result not in FLOAT_DTYPES:  # (None == float64 dtype is True in NumPy)
         raise ConfigError(f"{name} must be float32 or float64 (got {_describe(value)})")
     return result
 

@@ -70,23 +70,28 @@ def _symplectic_euler(accel, args, x, v, t, c, work, count):
 
 
 def _verlet(accel, args, x, v, t, c, work, count):
-    # work[0] = x_{n-1}, work[1] = a_n (evaluated at the end of the previous step).
-    previous, a = work[0], work[1]
+    # Summed form (Hairer, Lubich & Wanner, Geometric Numerical Integration, VIII.5): keep the
+    # displacement d_n = x_n - x_{n-1} instead of x_{n-1}, so round-off grows like n eps instead
+    # of n^2 eps (it matters in float32).  work[0] = d_n, work[1] = a_n (from the previous step).
+    displacement, a = work[0], work[1]
     h, half_h, h2 = c[_H], c[_HALF_H], c[_H2]
     if count[0] == 0:
         accel(x, v, t, a, *args)
         for i in prange(x.shape[0]):
-            for k in range(3):  # x_{-1} from the backward Taylor step, so the recursion starts
-                previous[i, k] = x[i, k] - h * v[i, k] + half_h * h * a[i, k]
+            for k in range(3):  # d_0 = x_0 - x_{-1} from the backward Taylor step h v_0 - h^2/2 a_0
+                displacement[i, k] = h * v[i, k] - half_h * h * a[i, k]
     for i in prange(x.shape[0]):
-        for k in range(3):
-            current = x[i, k]
-            x[i, k] = (current - previous[i, k]) + current + h2 * a[i, k]
-            previous[i, k] = current
+        for k in range(3):  # x_{n+1} = 2 x_n - x_{n-1} + h^2 a_n, written d += h^2 a; x += d
+            d = displacement[i, k] + h2 * a[i, k]
+            displacement[i, k] = d
+            x[i, k] += d
+            # v_{n+1/2} = d_{n+1}/h: velocity-dependent forces see the same half-step velocity
+            # as in velocity Verlet.
+            v[i, k] = d / h
     accel(x, v, t + h, a, *args)
     for i in prange(x.shape[0]):
-        for k in range(3):  # v_{n+1} = (x_{n+1} - x_n)/h + h/2 a_{n+1}: second order, as in velocity Verlet
-            v[i, k] = (x[i, k] - previous[i, k]) / h + half_h * a[i, k]
+        for k in range(3):  # v_{n+1} = v_{n+1/2} + h/2 a_{n+1}: second order, as in velocity Verlet
+            v[i, k] += half_h * a[i, k]
     count[0] += 1
 
 
@@ -166,6 +171,19 @@ def _run(step, accel, args, x, v, t0, c, n_steps, work, count):
         t = t0 + (n + 1) * c[_H]
 
 
+def _record(step, accel, args, x, v, t0, c, every, work, count, xs, vs):
+    """Like :func:`_run`, storing the state after every ``every`` steps in ``xs[m]``, ``vs[m]``."""
+    n = 0
+    for m in range(xs.shape[0]):
+        for _ in range(every):
+            step(accel, args, x, v, t0 + n * c[_H], c, work, count)
+            n += 1
+        for i in range(x.shape[0]):
+            for k in range(3):
+                xs[m, i, k] = x[i, k]
+                vs[m, i, k] = v[i, k]
+
+
 @dataclass(frozen=True)
 class Integrator:
     """One time-stepping method.
@@ -204,6 +222,21 @@ class Integrator:
         """Advance ``x``, ``v`` in place by one step with coefficients ``c`` (:func:`coefficients`)."""
         self.kernel(x.shape[0])(accel, args, x, v, t, c, work, count)
 
+    def run(self, accel, args: tuple, x: np.ndarray, v: np.ndarray, t0: float, c: np.ndarray,
+            n_steps: int, work: np.ndarray, count: np.ndarray) -> None:
+        """Advance ``x``, ``v`` in place by ``n_steps`` steps in one compiled loop.
+
+        Continues from ``work``/``count``, so consecutive calls equal one long run.  Arguments
+        are not validated (this is the inner loop behind :func:`integrate`).
+        """
+        _run_compiled(self.kernel(x.shape[0]), accel, args, x, v, t0, c, n_steps, work, count)
+
+    def record(self, accel, args: tuple, x: np.ndarray, v: np.ndarray, t0: float, c: np.ndarray,
+               every: int, work: np.ndarray, count: np.ndarray, xs: np.ndarray, vs: np.ndarray) -> None:
+        """Like :meth:`run` for ``len(xs) * every`` steps, storing the state after each
+        ``every`` steps into ``xs`` and ``vs`` (M, N, 3), preallocated by the caller."""
+        _record_compiled(self.kernel(x.shape[0]), accel, args, x, v, t0, c, every, work, count, xs, vs)
+
 
 def _make(name: str, function, order: int, symplectic: bool, work_arrays: int) -> Integrator:
     return Integrator(name, order, symplectic, work_arrays,
@@ -223,6 +256,7 @@ METHODS: dict[str, Integrator] = {
 ORDER: dict[str, int] = {name: method.order for name, method in METHODS.items()}
 
 _run_compiled = numba.njit(_run)
+_record_compiled = numba.njit(_record)
 
 
 def get(method: str) -> Integrator:
@@ -231,7 +265,7 @@ def get(method: str) -> Integrator:
 
 
 def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0.0,
-              args: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+              args: tuple = (), parallel: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Integrate x'' = accel(x, v, t) from (x0, v0) at t0 for ``n_steps`` steps of ``dt``.
 
     Parameters
@@ -250,6 +284,9 @@ def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0
         Start time in s.
     args : tuple
         Extra arguments passed to ``accel`` after ``out``.
+    parallel : bool or None
+        Force the parallel (True) or serial (False) kernel; None picks by N
+        (``PARALLEL_THRESHOLD``).  Both give bitwise identical results.
 
     Returns
     -------
@@ -276,7 +313,12 @@ def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0
     t0 = _validate.number("t0", t0)
     if not isinstance(args, tuple):
         raise ConfigError(f"args must be a tuple (got {type(args).__name__})")
+    if parallel not in (None, True, False):
+        raise ConfigError(f"parallel must be None, True or False (got {parallel!r})")
     work, count = integrator.workspace(x)
-    _run_compiled(integrator.kernel(x.shape[0]), accel, args, x, v, t0, coefficients(dt, x.dtype),
-                  n_steps, work, count)
+    if parallel is None:
+        kernel = integrator.kernel(x.shape[0])
+    else:
+        kernel = integrator.parallel if parallel else integrator.serial
+    _run_compiled(kernel, accel, args, x, v, t0, coefficients(dt, x.dtype), n_steps, work, count)
     return x, v
