@@ -1,0 +1,629 @@
+"""Uniform-grid broad phase: counting-sort build, neighbour loops, ``pairs()`` and ``query()``.
+
+Space is cut into cubic cells of edge ``cell_size`` (m).  A build sorts the particle ids by cell
+with a counting sort, which needs no comparisons and runs in O(N + cells)::
+
+    cell of each particle     cell_of    [2 0 2 1 0]           (N,)
+    particles per cell        counts     [2 1 2]               (C,)
+    exclusive prefix sum      cell_start [0 2 3 5]             (C+1,)   cell c is
+    ids in cell order         sorted_ids [1 4 3 0 2]           (N,)     sorted_ids[cell_start[c]:cell_start[c+1]]
+
+The sort is stable (ids ascend inside a cell), so the result does not depend on the thread
+count.  Two cell layouts share this scheme:
+
+* **dense** (a bounded domain: ``origin`` (3,) m and ``dims`` (3,) cells): cell
+  ``(cx, cy, cz)`` has the index ``(cx * dims[1] + cy) * dims[2] + cz``.  z runs fastest, so the
+  three cells ``cz-1, cz, cz+1`` of a neighbour row are one contiguous slice of ``sorted_ids``
+  and the 27 neighbour cells are visited as 9 ranges.  Points outside the box are clamped into
+  the border cells; clamping keeps adjacent cells adjacent, so no neighbour is ever missed
+  (only the border cells get crowded).
+* **hashed** (unbounded): the integer cell coordinates are packed into a 63-bit key (21 bits
+  per axis, wrapped) and hashed into a power-of-two table of buckets.  Different cells can share
+  a bucket, so a neighbour loop keeps only the particles whose key (``sorted_keys``, stored
+  per slot) is the cell it asked for; cells closer than 2^21 cells never share a key, so each
+  neighbour is seen exactly once and a far cell that shares a key fails the distance test.
+
+Neighbour loops inside other kernels
+------------------------------------
+The njit helpers below are what the granular and cloth kernels call inside their own
+per-particle loops.  ``UniformGrid.arrays`` hands over the arrays in this order.  Dense grid::
+
+    origin, inv_cell, dims, cell_start, sorted_ids = grid.arrays
+
+    @numba.njit(parallel=True, cache=True)
+    def count_neighbours(positions, radius, origin, inv_cell, dims, cell_start, sorted_ids, out):
+        radius2 = radius * radius
+        for i in numba.prange(positions.shape[0]):       # gather per particle: no races
+            x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+            cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
+            found = 0
+            for row in range(DENSE_NEIGHBOUR_ROWS):       # 9 rows x 3 cells = 27 cells
+                start, end = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
+                for slot in range(start, end):
+                    j = sorted_ids[slot]
+                    dx = positions[j, 0] - x
+                    dy = positions[j, 1] - y
+                    dz = positions[j, 2] - z
+                    if j != i and dx * dx + dy * dy + dz * dz < radius2:
+                        found += 1
+            out[i] = found
+
+Hashed grid (``origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys = grid.arrays``)::
+
+            cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+            for neighbour in range(HASHED_NEIGHBOUR_CELLS):   # 27 cells
+                start, end, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
+                for slot in range(start, end):
+                    if sorted_keys[slot] != key:              # another cell in the same bucket
+                        continue
+                    j = sorted_ids[slot]
+                    ...
+
+``cell_size`` must be at least the interaction distance; choose it slightly larger (``pairs``
+uses ``radius * (1 + 1e-3)``) so that floating-point rounding of ``(x - origin) * inv_cell`` can
+never put two points closer than the distance two cells apart.
+
+Cache locality: ``grid.sorted_ids`` is also the permutation that orders particles by cell.
+``permute(source, order, out)`` gathers any per-particle array into that order and
+``inverse_permutation(order, out)`` gives the permutation that undoes it.
+
+``pairs(positions, radius)`` builds a grid over the points' bounding box (dense when its cell
+table is at most a few times N, hashed otherwise), copies the positions into cell order and
+scans a half stencil (own cell after the particle + 13 forward cells), so each pair is tested
+once: count pairs per slot in parallel, prefix-sum, fill in parallel, then counting-sort the
+rows by their first index.  Every stage writes only its own slots, so the output is identical for
+any thread count.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numba
+import numpy as np
+from numba import prange
+
+from . import _validate
+from .errors import ConfigError
+
+#: Row ranges a dense neighbour loop visits (3 x 3 rows of 3 z-contiguous cells).
+DENSE_NEIGHBOUR_ROWS = 9
+#: Cells a hashed neighbour loop visits.
+HASHED_NEIGHBOUR_CELLS = 27
+#: Relative margin of the cell size over the search radius in ``pairs``/``query``: larger than
+#: the rounding error of a cell coordinate below ``MAX_CELL_COORDINATE`` (about 4e-4 cells).
+CELL_MARGIN = 1e-3
+#: Largest cell coordinate (cells from the origin) a grid accepts, 2^40.
+MAX_CELL_COORDINATE = float(2**40)
+
+_KEY_BITS = 21
+_KEY_MASK = (1 << _KEY_BITS) - 1
+_HASH_MULTIPLIER = -7046029254386353131  # 0x9E3779B97F4A7C15 (Fibonacci hashing) as int64
+
+
+def _memory_limit() -> int:
+    """Half of the physical memory in bytes: the most one grid table may take."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 8 * 2**30
+
+
+def _check_memory(name: str, entries: int, detail: str) -> None:
+    needed = 8 * int(entries)
+    limit = _memory_limit()
+    if needed > limit:
+        raise ConfigError(f"{name}: the cell table would need {needed / 2**30:.3g} GiB "
+                          f"({detail}), more than the {limit / 2**30:.3g} GiB allowed "
+                          "(half the physical memory); use a larger cell size or fewer cells")
+
+
+# ----------------------------------------------------------------------------------------------
+# Helpers for other kernels
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, inline="always")
+def point_cell(x, y, z, origin, inv_cell):
+    """Integer cell coordinates ``floor((p - origin) / cell_size)`` of a point (unbounded)."""
+    return (int(math.floor((x - origin[0]) * inv_cell)),
+            int(math.floor((y - origin[1]) * inv_cell)),
+            int(math.floor((z - origin[2]) * inv_cell)))
+
+
+@numba.njit(cache=True, inline="always")
+def dense_cell(x, y, z, origin, inv_cell, dims):
+    """Cell coordinates of a point in a dense grid, clamped into ``[0, dims)`` per axis."""
+    cx, cy, cz = point_cell(x, y, z, origin, inv_cell)
+    return (min(max(cx, 0), dims[0] - 1), min(max(cy, 0), dims[1] - 1),
+            min(max(cz, 0), dims[2] - 1))
+
+
+@numba.njit(cache=True, inline="always")
+def dense_cell_index(cx, cy, cz, dims):
+    """Linear index of dense cell ``(cx, cy, cz)`` (z fastest)."""
+    return (cx * dims[1] + cy) * dims[2] + cz
+
+
+@numba.njit(cache=True, inline="always")
+def dense_neighbour_range(cx, cy, cz, row, dims, cell_start):
+    """Slots ``[start, end)`` of ``sorted_ids`` holding neighbour row ``row`` of a dense cell.
+
+    ``row`` in ``range(DENSE_NEIGHBOUR_ROWS)`` picks the offset ``(row // 3 - 1, row % 3 - 1)``
+    in x and y; the row covers the cells ``cz-1 .. cz+1`` that lie inside the grid.  Rows outside
+    the grid are empty ``(0, 0)``.
+    """
+    nx = cx + row // 3 - 1
+    ny = cy + row % 3 - 1
+    if nx < 0 or nx >= dims[0] or ny < 0 or ny >= dims[1]:
+        return 0, 0
+    base = (nx * dims[1] + ny) * dims[2]
+    return cell_start[base + max(cz - 1, 0)], cell_start[base + min(cz + 1, dims[2] - 1) + 1]
+
+
+@numba.njit(cache=True, inline="always")
+def hashed_cell(x, y, z, origin, inv_cell):
+    """Integer cell coordinates of a point in a hashed grid (same as ``point_cell``)."""
+    return point_cell(x, y, z, origin, inv_cell)
+
+
+@numba.njit(cache=True, inline="always")
+def cell_key(cx, cy, cz):
+    """The 63-bit key of a cell: 21 bits per axis, coordinates wrapped modulo 2^21."""
+    return ((cx & _KEY_MASK) << (2 * _KEY_BITS)) | ((cy & _KEY_MASK) << _KEY_BITS) | (cz & _KEY_MASK)
+
+
+@numba.njit(cache=True, inline="always")
+def key_bucket(key, table_mask):
+    """Bucket of a cell key in a table of ``table_mask + 1`` (a power of two) buckets."""
+    mixed = key * _HASH_MULTIPLIER  # wraps modulo 2^64; the high bits mix all key bits
+    return (mixed ^ (mixed >> 31)) & table_mask
+
+
+@numba.njit(cache=True, inline="always")
+def hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start):
+    """Slots ``[start, end)`` of the bucket of neighbour cell ``neighbour`` and that cell's key.
+
+    ``neighbour`` in ``range(HASHED_NEIGHBOUR_CELLS)`` picks the offset
+    ``(neighbour // 9 - 1, neighbour // 3 % 3 - 1, neighbour % 3 - 1)``.  Keep only the slots
+    whose ``sorted_keys`` equal the returned key.
+    """
+    key = cell_key(cx + neighbour // 9 - 1, cy + neighbour // 3 % 3 - 1, cz + neighbour % 3 - 1)
+    bucket = key_bucket(key, table_mask)
+    return cell_start[bucket], cell_start[bucket + 1], key
+
+
+# ----------------------------------------------------------------------------------------------
+# Build kernels
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, inline="always")
+def _usable(x, y, z, origin, inv_cell, limit):
+    return (abs((x - origin[0]) * inv_cell) < limit and abs((y - origin[1]) * inv_cell) < limit
+            and abs((z - origin[2]) * inv_cell) < limit)  # False for NaN and Inf too
+
+
+@numba.njit(parallel=True, cache=True)
+def _dense_cells(positions, origin, inv_cell, dims, limit, cell_of):
+    """Cell index of every particle; returns how many rows are non-finite or too far out."""
+    bad = 0
+    for i in prange(positions.shape[0]):
+        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+        if not _usable(x, y, z, origin, inv_cell, limit):
+            bad += 1
+            cell_of[i] = 0
+            continue
+        cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
+        cell_of[i] = dense_cell_index(cx, cy, cz, dims)
+    return bad
+
+
+@numba.njit(parallel=True, cache=True)
+def _hashed_cells(positions, origin, inv_cell, table_mask, limit, cell_of, keys):
+    """Bucket and cell key of every particle; returns how many rows are unusable."""
+    bad = 0
+    for i in prange(positions.shape[0]):
+        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+        if not _usable(x, y, z, origin, inv_cell, limit):
+            bad += 1
+            cell_of[i] = 0
+            keys[i] = 0
+            continue
+        cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+        key = cell_key(cx, cy, cz)
+        keys[i] = key
+        cell_of[i] = key_bucket(key, table_mask)
+    return bad
+
+
+@numba.njit(cache=True)
+def _counting_sort(cell_of, cell_start, sorted_ids):
+    """Fill ``cell_start`` (C+1,) and ``sorted_ids`` (N,) from ``cell_of`` (stable)."""
+    n_cells = cell_start.shape[0] - 1
+    cell_start[:] = 0
+    for i in range(cell_of.shape[0]):
+        cell_start[cell_of[i]] += 1
+    total = 0
+    for c in range(n_cells):  # exclusive prefix sum: cell_start[c] = first slot of cell c
+        count = cell_start[c]
+        cell_start[c] = total
+        total += count
+    cell_start[n_cells] = total
+    for i in range(cell_of.shape[0]):  # ascending i keeps ids sorted inside each cell
+        slot = cell_start[cell_of[i]]
+        sorted_ids[slot] = i
+        cell_start[cell_of[i]] = slot + 1
+    for c in range(n_cells, 0, -1):  # cell_start[c] now holds the end of c: shift back by one
+        cell_start[c] = cell_start[c - 1]
+    cell_start[0] = 0
+
+
+@numba.njit(parallel=True, cache=True)
+def permute(source, order, out):
+    """Gather ``out[k] = source[order[k]]`` for a (N,) or (N, D) array (in parallel)."""
+    for k in prange(order.shape[0]):
+        out[k] = source[order[k]]
+
+
+@numba.njit(parallel=True, cache=True)
+def inverse_permutation(order, out):
+    """Fill ``out`` with the inverse of permutation ``order``: ``out[order[k]] = k``."""
+    for k in prange(order.shape[0]):
+        out[order[k]] = k
+
+
+@numba.njit(parallel=True, cache=True)
+def _gather_sorted_keys(keys, sorted_ids, sorted_keys):
+    for k in prange(sorted_ids.shape[0]):
+        sorted_keys[k] = keys[sorted_ids[k]]
+
+
+# ----------------------------------------------------------------------------------------------
+# The grid object
+# ----------------------------------------------------------------------------------------------
+
+def _power_of_two_at_least(n: int) -> int:
+    return 1 << max(int(n) - 1, 0).bit_length()
+
+
+class UniformGrid:
+    """A uniform grid whose buffers are reused by every ``build`` with the same N.
+
+    Parameters
+    ----------
+    cell_size : float
+        Cell edge (m), at least the largest interaction distance of the neighbour loops.
+    origin : array_like (3,), optional
+        Lower corner of a bounded domain (m).  Default ``(0, 0, 0)``.
+    dims : array_like of 3 ints, optional
+        Cells per axis of a bounded (dense) domain.  Without ``dims`` the grid is hashed
+        (unbounded).
+    table_size : int, optional
+        Buckets of a hashed grid (rounded up to a power of two).  Default: the power of two at
+        least ``2 N``, chosen at the first build and whenever N changes.
+
+    Attributes
+    ----------
+    dense : bool
+        True for a bounded grid with one table entry per cell.
+    origin : ndarray (3,) float64
+        Grid origin (m).
+    inv_cell : float
+        ``1 / cell_size`` (1/m).
+    dims : ndarray (3,) int64
+        Cells per axis (dense grids; zeros for hashed ones).
+    table_mask : int
+        Buckets minus one (hashed grids; -1 for dense ones).
+    cell_start : ndarray (C+1,) int64
+        Slots of cell (or bucket) ``c`` are ``cell_start[c]:cell_start[c+1]``.
+    sorted_ids : ndarray (N,) int64
+        Particle ids in cell order: also the reorder-by-cell permutation.
+    sorted_keys : ndarray (N,) int64
+        Cell key of each slot (hashed grids; empty for dense ones).
+    cell_of : ndarray (N,) int64
+        Cell index (dense) or bucket (hashed) of each particle, in id order.
+    """
+
+    def __init__(self, cell_size: float, origin=None, dims=None, table_size: int | None = None) -> None:
+        self.cell_size = _validate.positive("cell_size", cell_size)
+        self.inv_cell = 1.0 / self.cell_size
+        self.origin = np.zeros(3) if origin is None else _validate.vector("origin", origin)
+        self.dense = dims is not None
+        if self.dense:
+            if table_size is not None:
+                raise ConfigError("table_size applies to hashed grids only: pass dims or table_size, not both")
+            try:
+                values = [int(d) for d in dims] if len(dims) == 3 else None
+            except TypeError:
+                values = None
+            if values is None or any(isinstance(d, bool) for d in dims):
+                raise ConfigError(f"dims must be 3 integers >= 1 (got {dims!r})")
+            for axis, value in zip("xyz", values):
+                _validate.integer(f"dims[{axis}]", value, low=1, high=int(MAX_CELL_COORDINATE))
+            self.dims = np.array(values, dtype=np.int64)
+            n_cells = values[0] * values[1] * values[2]
+            _check_memory("dims", n_cells + 1, f"{values[0]} x {values[1]} x {values[2]} cells")
+            self.table_mask = -1
+            self.cell_start = np.zeros(n_cells + 1, dtype=np.int64)
+            self._fixed_table = True
+        else:
+            self.dims = np.zeros(3, dtype=np.int64)
+            if table_size is not None:
+                table_size = _validate.integer("table_size", table_size, low=1)
+                _check_memory("table_size", _power_of_two_at_least(table_size) + 1, f"{table_size} buckets")
+                self._set_table(_power_of_two_at_least(table_size))
+            else:
+                self._set_table(1)
+            self._fixed_table = table_size is not None
+        self.sorted_ids = np.zeros(0, dtype=np.int64)
+        self.sorted_keys = np.zeros(0, dtype=np.int64)
+        self.cell_of = np.zeros(0, dtype=np.int64)
+        self._keys = np.zeros(0, dtype=np.int64)
+        self.n_particles = 0
+
+    def _set_table(self, size: int) -> None:
+        self.table_mask = size - 1
+        self.cell_start = np.zeros(size + 1, dtype=np.int64)
+
+    @property
+    def arrays(self) -> tuple:
+        """What a neighbour kernel takes, in order.
+
+        Dense: ``(origin, inv_cell, dims, cell_start, sorted_ids)``; hashed:
+        ``(origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys)``.
+        """
+        if self.dense:
+            return self.origin, self.inv_cell, self.dims, self.cell_start, self.sorted_ids
+        return self.origin, self.inv_cell, self.table_mask, self.cell_start, self.sorted_ids, self.sorted_keys
+
+    def _resize(self, n: int) -> None:
+        if n == self.n_particles and self.sorted_ids.shape[0] == n:
+            return
+        self.n_particles = n
+        self.sorted_ids = np.zeros(n, dtype=np.int64)
+        self.cell_of = np.zeros(n, dtype=np.int64)
+        if not self.dense:
+            self.sorted_keys = np.zeros(n, dtype=np.int64)
+            self._keys = np.zeros(n, dtype=np.int64)
+            if not self._fixed_table:
+                size = _power_of_two_at_least(max(2 * n, 1))
+                _check_memory("positions", size + 1, f"a hash table of {size} buckets for {n} particles")
+                self._set_table(size)
+
+    def build(self, positions: np.ndarray) -> "UniformGrid":
+        """Sort the particles by cell (no allocation when N is unchanged).
+
+        Parameters
+        ----------
+        positions : ndarray (N, 3) float32 or float64
+            Particle positions (m), finite and less than 2^40 cells from the origin.
+
+        Returns
+        -------
+        UniformGrid
+            ``self``, for chaining.
+        """
+        if not isinstance(positions, np.ndarray) or positions.dtype not in _validate.FLOAT_DTYPES \
+                or positions.ndim != 2 or positions.shape[1] != 3:
+            positions = _validate.points("positions", positions)
+        positions = np.ascontiguousarray(positions)
+        self._resize(positions.shape[0])
+        if self.dense:
+            bad = _dense_cells(positions, self.origin, self.inv_cell, self.dims, MAX_CELL_COORDINATE,
+                               self.cell_of)
+        else:
+            bad = _hashed_cells(positions, self.origin, self.inv_cell, self.table_mask, MAX_CELL_COORDINATE,
+                                self.cell_of, self._keys)
+        if bad:
+            _raise_bad_positions(positions, self.origin, self.inv_cell)
+        _counting_sort(self.cell_of, self.cell_start, self.sorted_ids)
+        if not self.dense:
+            _gather_sorted_keys(self._keys, self.sorted_ids, self.sorted_keys)
+        return self
+
+    def inverse_order(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The permutation undoing ``sorted_ids``: ``out[sorted_ids[k]] = k`` (N,) int64."""
+        if out is None:
+            out = np.empty(self.n_particles, dtype=np.int64)
+        inverse_permutation(self.sorted_ids, out)
+        return out
+
+
+def _raise_bad_positions(positions: np.ndarray, origin: np.ndarray, inv_cell: float) -> None:
+    finite = np.isfinite(positions).all(axis=1)
+    if not finite.all():
+        row = int(np.argmin(finite))
+        raise ConfigError(f"positions must be finite (row {row} is {positions[row].tolist()})")
+    cells = np.abs((positions.astype(np.float64) - origin) * inv_cell).max(axis=1)
+    row = int(np.argmax(cells))
+    raise ConfigError(f"positions must lie within {MAX_CELL_COORDINATE:.3g} cells of the grid origin "
+                      f"(row {row} is {positions[row].tolist()}, {cells[row]:.3g} cells away); "
+                      "use a larger cell size")
+
+
+# ----------------------------------------------------------------------------------------------
+# pairs() and query()
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, inline="always")
+def _emit(a, b, slot_offset, found, write, rows):
+    if write:
+        rows[slot_offset + found, 0] = min(a, b)
+        rows[slot_offset + found, 1] = max(a, b)
+
+
+@numba.njit(parallel=True, cache=True)
+def _scan_pairs(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                sorted_ids, sorted_keys, write, slot_counts, slot_offsets, rows):
+    """Half-stencil scan in cell order: count (``write`` False) or write the pairs of every slot.
+
+    A pair (s, t) of slots is tested from the lower slot when both share a cell and from the
+    cell whose offset to the other is lexicographically positive otherwise, so exactly once.
+    """
+    for s in prange(sorted_positions.shape[0]):
+        x, y, z = sorted_positions[s, 0], sorted_positions[s, 1], sorted_positions[s, 2]
+        a = sorted_ids[s]
+        offset = slot_offsets[s] if write else 0
+        found = 0
+        if dense:
+            cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
+            for row in range(4, DENSE_NEIGHBOUR_ROWS):  # rows 4..8: (0,0) then forward rows
+                start, end = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
+                if row == 4:
+                    start = s + 1  # own row: later slots of this cell and the cz+1 cell
+                for t in range(start, end):
+                    dx = sorted_positions[t, 0] - x
+                    dy = sorted_positions[t, 1] - y
+                    dz = sorted_positions[t, 2] - z
+                    if dx * dx + dy * dy + dz * dz < radius2:
+                        _emit(a, sorted_ids[t], offset, found, write, rows)
+                        found += 1
+        else:
+            cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+            for neighbour in range(13, HASHED_NEIGHBOUR_CELLS):  # own cell, then 13 forward cells
+                start, end, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
+                if neighbour == 13:
+                    start = s + 1
+                for t in range(start, end):
+                    if sorted_keys[t] != key:
+                        continue
+                    dx = sorted_positions[t, 0] - x
+                    dy = sorted_positions[t, 1] - y
+                    dz = sorted_positions[t, 2] - z
+                    if dx * dx + dy * dy + dz * dz < radius2:
+                        _emit(a, sorted_ids[t], offset, found, write, rows)
+                        found += 1
+        if not write:
+            slot_counts[s] = found
+
+
+@numba.njit(cache=True)
+def _exclusive_prefix_sum(counts, offsets):
+    total = 0
+    for k in range(counts.shape[0]):
+        offsets[k] = total
+        total += counts[k]
+    return total
+
+
+@numba.njit(cache=True)
+def _sort_rows_by_first(rows, n_particles, row_start, out):
+    """Stable counting sort of ``rows`` by column 0 into ``out``; ``row_start`` (N+1,)."""
+    row_start[:] = 0
+    for m in range(rows.shape[0]):
+        row_start[rows[m, 0] + 1] += 1
+    for i in range(n_particles):
+        row_start[i + 1] += row_start[i]
+    cursor = row_start[:-1].copy()
+    for m in range(rows.shape[0]):
+        target = cursor[rows[m, 0]]
+        out[target, 0] = rows[m, 0]
+        out[target, 1] = rows[m, 1]
+        cursor[rows[m, 0]] = target + 1
+
+
+@numba.njit(parallel=True, cache=True)
+def _sort_segments(out, row_start):
+    """Insertion-sort column 1 inside each first-index segment (segments are a few rows)."""
+    for i in prange(row_start.shape[0] - 1):
+        for m in range(row_start[i] + 1, row_start[i + 1]):
+            value = out[m, 1]
+            k = m - 1
+            while k >= row_start[i] and out[k, 1] > value:
+                out[k + 1, 1] = out[k, 1]
+                k -= 1
+            out[k + 1, 1] = value
+
+
+def _grid_for(positions: np.ndarray, cell_size: float) -> UniformGrid:
+    """A grid over the bounding box of ``positions``: dense if its table is O(N), else hashed."""
+    low = positions.min(axis=0).astype(np.float64)
+    high = positions.max(axis=0).astype(np.float64)
+    spans = (high - low) / cell_size
+    if spans.max() >= MAX_CELL_COORDINATE:
+        raise ConfigError(f"positions span {spans.max():.3g} cells of {cell_size:.3g} m, more than "
+                          f"{MAX_CELL_COORDINATE:.3g}: the radius is too small for this domain")
+    dims = np.floor(spans).astype(np.int64) + 1
+    n = positions.shape[0]
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) <= 4 * n + 4096:
+        grid = UniformGrid(cell_size, origin=low, dims=dims)
+    else:
+        grid = UniformGrid(cell_size, origin=low)
+    return grid.build(positions)
+
+
+def pairs(positions, radius: float) -> np.ndarray:
+    """All pairs of points closer than ``radius``: ``|x_i - x_j| < radius``.
+
+    Parameters
+    ----------
+    positions : array_like (N, 3) float32 or float64
+        Points (m), finite.  Distances are computed in float64 from the given values.
+    radius : float
+        Pair distance (m), > 0.  Pairs at exactly ``radius`` are excluded.
+
+    Returns
+    -------
+    ndarray (M, 2) int64
+        Each pair once as ``(i, j)`` with ``i < j``; rows sorted lexicographically.  The same
+        array for any thread count.
+    """
+    positions = _validate.points("positions", positions)
+    radius = _validate.positive("radius", radius)
+    n = positions.shape[0]
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    grid = _grid_for(positions, radius * (1.0 + CELL_MARGIN))
+    sorted_positions = np.empty((n, 3), dtype=np.float64)
+    permute(positions.astype(np.float64, copy=False), grid.sorted_ids, sorted_positions)
+    counts = np.empty(n, dtype=np.int64)
+    offsets = np.empty(n, dtype=np.int64)
+    unsorted = np.empty((0, 2), dtype=np.int64)
+    scan = (sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
+            grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys)
+    _scan_pairs(*scan, False, counts, offsets, unsorted)
+    total = _exclusive_prefix_sum(counts, offsets)
+    unsorted = np.empty((total, 2), dtype=np.int64)
+    _scan_pairs(*scan, True, counts, offsets, unsorted)
+    result = np.empty((total, 2), dtype=np.int64)
+    row_start = np.empty(n + 1, dtype=np.int64)
+    _sort_rows_by_first(unsorted, n, row_start, result)
+    _sort_segments(result, row_start)
+    return result
+
+
+@numba.njit(parallel=True, cache=True)
+def _within(positions, px, py, pz, radius2, inside):
+    for i in prange(positions.shape[0]):
+        dx = positions[i, 0] - px
+        dy = positions[i, 1] - py
+        dz = positions[i, 2] - pz
+        inside[i] = dx * dx + dy * dy + dz * dz < radius2
+
+
+def query(positions, point, radius: float) -> np.ndarray:
+    """Indices of the points closer than ``radius`` to ``point``: ``|x_i - point| < radius``.
+
+    One query touches every point once either way, so this is a parallel scan (building a grid
+    would cost more than it saves); kernels that query many points use the neighbour helpers.
+
+    Parameters
+    ----------
+    positions : array_like (N, 3) float32 or float64
+        Points (m), finite.
+    point : array_like (3,)
+        Query centre (m), finite.
+    radius : float
+        Query distance (m), > 0.
+
+    Returns
+    -------
+    ndarray (K,) int64
+        Ascending indices.
+    """
+    positions = _validate.points("positions", positions)
+    point = _validate.vector("point", point)
+    radius = _validate.positive("radius", radius)
+    inside = np.empty(positions.shape[0], dtype=np.bool_)
+    _within(positions.astype(np.float64, copy=False), point[0], point[1], point[2], radius * radius, inside)
+    return np.flatnonzero(inside).astype(np.int64)
