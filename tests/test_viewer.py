@@ -1,0 +1,266 @@
+"""The viewer, offscreen through EGL (Mesa llvmpipe): frames, draw calls, keys, picking, CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+moderngl = pytest.importorskip("moderngl")
+
+from physim.draw import Boxes, Capsules, DrawList, Mesh, Spheres  # noqa: E402
+from physim.scenes.base import Scene  # noqa: E402
+from viewer.app import Viewer  # noqa: E402
+from viewer.camera import OrbitCamera  # noqa: E402
+from viewer.headless import Offscreen, create_context, render_frames  # noqa: E402
+from viewer.interpolation import interpolate, snapshot  # noqa: E402
+from viewer.renderer import MESH_COLOR, SPHERE_COLOR  # noqa: E402
+
+SIZE = (640, 360)
+
+
+@dataclasses.dataclass
+class FallingState:
+    positions: np.ndarray
+    velocities: np.ndarray
+
+
+class FallingBalls(Scene):
+    """A tiny stand-in scene: balls falling onto y = 0 in a wire box, with a bar and a sheet."""
+
+    scene_name = "falling"
+
+    def __init__(self, n_particles: int = 200, emitter_rate: float = 100.0) -> None:
+        self.params = {"n_particles": n_particles, "emitter_rate": emitter_rate}
+        self.emitter_rate = emitter_rate
+        self.model = None
+        self._start()
+
+    def _initial_state(self):
+        rng = np.random.default_rng(0)
+        positions = rng.uniform([-1.0, 1.0, -1.0], [1.0, 3.0, 1.0], (self.params["n_particles"], 3))
+        return FallingState(positions, np.zeros_like(positions))
+
+    def _advance(self, dt):
+        self.state.velocities[:, 1] -= 9.81 * dt
+        self.state.positions += dt * self.state.velocities
+        below = self.state.positions[:, 1] < 0.05
+        self.state.positions[below, 1] = 0.05
+        self.state.velocities[below] = 0.0
+
+    @property
+    def positions(self):
+        return self.state.positions
+
+    @property
+    def velocities(self):
+        return self.state.velocities
+
+    def energy(self):
+        kinetic = 0.5 * float(np.sum(self.state.velocities ** 2))
+        potential = 9.81 * float(np.sum(self.state.positions[:, 1]))
+        return {"kinetic": kinetic, "potential": potential, "total": kinetic + potential}
+
+    def draw(self):
+        return DrawList(
+            spheres=[Spheres(self.state.positions, 0.08)],
+            boxes=[Boxes(np.array([[-2.0, 0.0, -2.0]]), np.array([[2.0, 4.0, 2.0]]), wire=True)],
+        )
+
+
+class Sheet(FallingBalls):
+    """A second fake: a hanging sheet (mesh) that sways, and a pole (capsule)."""
+
+    def draw(self):
+        g = np.linspace(-1.0, 1.0, 12)
+        x, y = np.meshgrid(g, g)
+        sway = 0.3 * np.sin(2.0 * self.time)
+        vertices = np.stack([x.ravel() + sway, y.ravel() + 2.0, 0.2 * x.ravel() ** 2], 1)
+        i = np.arange(11)
+        a = (i[:, None] * 12 + i[None, :]).ravel()
+        triangles = np.concatenate([np.stack([a, a + 1, a + 12], 1), np.stack([a + 1, a + 13, a + 12], 1)])
+        return DrawList(capsules=[Capsules(np.array([[-1.1, 0.0, 0.0]]), np.array([[-1.1, 3.2, 0.0]]), 0.05)],
+                        meshes=[Mesh(vertices, triangles, None, MESH_COLOR, True)])
+
+
+FAKES = {"granular": FallingBalls, "cradle": FallingBalls, "cloth": Sheet}
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    context = create_context()
+    yield context
+    context.release()
+
+
+@pytest.fixture
+def viewer(ctx):
+    view = Viewer(ctx, factories=FAKES, log=lambda text: None)
+    view.load_scene("granular")
+    return view
+
+
+def _frames(viewer, frames):
+    """Render ``frames`` frames one step apart and return the first and the last as arrays."""
+    offscreen = Offscreen(viewer.ctx, SIZE)
+    images = []
+    for frame in range(frames):
+        if frame:
+            viewer.update(viewer.stepper.dt)
+        viewer.render(offscreen.framebuffer, SIZE, hud=False)
+        if frame in (0, frames - 1):
+            images.append(np.asarray(offscreen.image(), dtype=np.float64) / 255.0)
+    return images
+
+
+def _colour_fraction(image, colour, tolerance=0.25):
+    """Fraction of pixels whose hue matches ``colour`` (RGB normalised to unit brightness)."""
+    pixels = image / np.maximum(np.linalg.norm(image, axis=2, keepdims=True), 1e-6)
+    target = np.asarray(colour) / np.linalg.norm(colour)
+    return float(np.mean(np.linalg.norm(pixels - target, axis=2) < tolerance))
+
+
+def test_frame_is_not_blank_shows_the_balls_in_the_middle_and_moves(viewer):
+    first, last = _frames(viewer, 61)
+    assert first.std() > 0.05  # not one flat colour
+    height, width = first.shape[:2]
+    middle = first[height // 4: 3 * height // 4, width // 4: 3 * width // 4]
+    border = first[:, : width // 10]
+    assert _colour_fraction(middle, SPHERE_COLOR) > 0.02
+    assert _colour_fraction(border, SPHERE_COLOR) < 0.002
+    # After a second of falling, the balls lie on the floor: the upper middle has emptied.
+    assert np.abs(last - first).mean() > 0.005
+    upper = slice(height // 4, height // 2)
+    assert _colour_fraction(last[upper, width // 4: 3 * width // 4], SPHERE_COLOR) < \
+        0.5 * _colour_fraction(first[upper, width // 4: 3 * width // 4], SPHERE_COLOR)
+
+
+def test_mesh_scene_shows_the_sheet_colour_and_it_moves(ctx):
+    view = Viewer(ctx, factories=FAKES, log=lambda text: None)
+    view.load_scene("cloth")
+    first, last = _frames(view, 61)
+    assert _colour_fraction(first, MESH_COLOR, 0.3) > 0.05
+    assert np.abs(last - first).mean() > 0.002
+
+
+def test_draw_calls_do_not_depend_on_particle_count(ctx, monkeypatch):
+    calls = []
+    original = moderngl.VertexArray.render
+
+    def counting(self, *args, **kwargs):
+        calls.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(moderngl.VertexArray, "render", counting)
+    offscreen = Offscreen(ctx, SIZE)
+    counts = []
+    for n in (10, 20_000):
+        view = Viewer(ctx, factories={"granular": lambda: FallingBalls(n_particles=n)}, log=lambda text: None)
+        view.load_scene("granular")
+        calls.clear()
+        view.render(offscreen.framebuffer, SIZE)
+        counts.append(len(calls))
+        assert view.renderer.draw_calls == len(calls)
+    # spheres: shadow + main; wire box; ground; HUD quad
+    assert counts == [5, 5]
+
+
+def test_interpolation_blends_by_alpha_and_keeps_new_rows():
+    before = DrawList(spheres=[Spheres(np.zeros((2, 3)), 0.1)])
+    after = DrawList(spheres=[Spheres(np.array([[1.0, 2.0, 3.0], [2.0, 2.0, 2.0], [5.0, 5.0, 5.0]]), 0.1)])
+    shown = interpolate(snapshot(before), snapshot(after), 0.25)
+    np.testing.assert_allclose(shown.spheres[0].centers, [[0.25, 0.5, 0.75], [0.5, 0.5, 0.5], [5, 5, 5]])
+
+
+def test_camera_frame_keeps_every_corner_in_view():
+    camera = OrbitCamera(yaw_deg=40.0, pitch_deg=25.0)
+    low, high = np.array([-2.0, 0.0, -2.0]), np.array([2.0, 4.0, 2.0])
+    camera.frame(low, high)
+    corners = np.array([[x, y, z, 1.0] for x in (low[0], high[0]) for y in (low[1], high[1])
+                        for z in (low[2], high[2])])
+    clip = corners @ (camera.projection(16 / 9) @ camera.view()).T
+    ndc = clip[:, :3] / clip[:, 3:]
+    assert np.all(np.abs(ndc[:, :2]) < 1.0) and np.all(clip[:, 3] > 0)
+    origin, direction = camera.ray(320, 180, 640, 360)  # the centre pixel looks at the target
+    np.testing.assert_allclose(origin + camera.distance * direction, camera.target, atol=1e-9)
+
+
+def test_keys_switch_reset_pause_and_single_step(viewer):
+    viewer.update(10 / 60)
+    assert viewer.scene.steps == 8  # FixedStepper's cap of 8 steps per frame
+    initial = viewer.scene._initial_state().positions
+    viewer.key("r")
+    assert viewer.scene.steps == 0 and viewer.scene.time == 0.0
+    np.testing.assert_array_equal(viewer.scene.positions, initial)
+    viewer.key("space")
+    viewer.update(1.0)
+    assert viewer.paused and viewer.scene.steps == 0
+    viewer.key("n")
+    assert viewer.scene.steps == 1
+    viewer.key("p")
+    viewer.update(2 / 60)
+    assert not viewer.paused and viewer.scene.steps == 3
+    viewer.key("3")
+    assert viewer.scene_name == "cloth" and isinstance(viewer.scene, Sheet) and viewer.scene.steps == 0
+    viewer.key("1")
+    assert viewer.scene_name == "granular" and type(viewer.scene) is FallingBalls
+    viewer.key("+")
+    assert viewer.scene.emitter_rate == 150.0
+    viewer.key("h")
+    assert viewer.show_help
+
+
+def test_ctrl_drag_picks_the_ball_under_the_cursor_and_pulls_it(viewer):
+    viewer.paused = True
+    size = SIZE
+    nearest = int(np.argmin(np.linalg.norm(viewer.scene.positions - viewer.camera.eye, axis=1)))
+    target = viewer.scene.positions[nearest].copy()
+    clip = np.append(target, 1.0) @ (viewer.camera.projection(size[0] / size[1]) @ viewer.camera.view()).T
+    x, y = (0.5 * clip[:2] / clip[3] + 0.5) * size
+    viewer.mouse_press(x, y, "left", ctrl=True, size=size)
+    assert viewer.grab is not None and viewer.grab["index"] == nearest
+    viewer.mouse_drag(x + 60, y, 60, 0, "left", size)  # pull towards the screen's right
+    origin, direction = viewer.grab["ray"]
+    goal = origin + viewer.grab["depth"] * direction
+    start = np.linalg.norm(viewer.scene.positions[nearest] - goal)
+    for _ in range(30):
+        viewer.single_step()
+    # The spring beats gravity: the ball ends far closer to the cursor ray's point.
+    assert np.linalg.norm(viewer.scene.positions[nearest] - goal) < 0.3 * start
+    viewer.mouse_release()
+    assert viewer.grab is None
+
+
+def test_render_frames_writes_numbered_pngs_and_a_gif(viewer, tmp_path):
+    from PIL import Image
+
+    offscreen = Offscreen(viewer.ctx, (160, 90))
+    paths = render_frames(viewer, offscreen, 4, tmp_path / "frames", tmp_path / "clip.gif")
+    assert [p.name for p in paths[:4]] == [f"granular_{k:04d}.png" for k in range(4)]
+    with Image.open(paths[-1]) as gif:
+        assert gif.n_frames == 4 and gif.size == (160, 90)
+
+
+def _run(arguments, **env):
+    environment = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    environment.update(env)
+    return subprocess.run([sys.executable, *arguments], capture_output=True, text=True, env=environment,
+                          timeout=120)
+
+
+def test_without_display_or_headless_the_viewer_fails_fast_and_says_how():
+    result = _run(["-m", "viewer", "cloth"])
+    assert result.returncode == 2
+    assert "no display" in result.stderr and "--headless" in result.stderr
+
+
+def test_physim_imports_no_viewer_or_gl_library():
+    code = ("import sys, physim, physim.scenes, physim.draw, physim.stepper, physim.checkpoint\n"
+            "bad = [m for m in ('viewer', 'moderngl', 'pyglet') if m in sys.modules]\n"
+            "assert not bad, bad\n")
+    result = _run(["-c", code])
+    assert result.returncode == 0, result.stderr

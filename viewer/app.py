@@ -1,0 +1,341 @@
+"""The viewer's behaviour, independent of any window: scenes, fixed-step physics, input, HUD.
+
+A :class:`Viewer` owns a scene, a :class:`physim.FixedStepper` (60 Hz), an orbit camera and a
+:class:`~viewer.renderer.Renderer`.  Front ends feed it wall-clock time (:meth:`Viewer.update`),
+named keys (:meth:`Viewer.key`) and mouse events, and ask it to draw into a framebuffer
+(:meth:`Viewer.render`).  The pyglet window (``viewer.window``) and the headless EGL runner
+(``viewer.headless``) are both thin wrappers, so tests drive exactly what a user drives.
+
+Picking (Ctrl + left drag) pulls the item under the cursor towards the cursor ray with a
+critically damped spring: before every physics step the picked row of ``scene.velocities`` gets
+``dv = dt * (omega^2 (target - x) - 2 omega v)`` (omega = 12 rad/s), which the position-based
+scenes carry through their prediction step like any other velocity.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import moderngl
+import numpy as np
+from PIL import Image
+
+from physim import FixedStepper
+from physim.errors import ConfigError, SimulationDiverged
+
+from .camera import OrbitCamera
+from .hud import TextPanel
+from .interpolation import interpolate, snapshot
+from .renderer import Renderer
+
+SCENE_KEYS = {"1": "granular", "2": "cradle", "3": "cloth"}
+COMPILE_NOTICE = ("Building the scene. The first run compiles physim's Numba kernels (up to a minute); "
+                  "later runs load them from the cache.")
+PICK_OMEGA = 12.0  # rad/s: the picking spring's natural frequency
+
+HELP = """\
+Controls
+  left drag          orbit            right drag     pan
+  scroll             zoom             F              frame the scene
+  Ctrl + left drag   grab and pull a particle, ball or cloth vertex
+  1 / 2 / 3          granular / cradle / cloth
+  R                  reset the scene
+  Space or P         pause / resume
+  N or .             single step (while paused)
+  + / -              change the scene's main parameter
+  S                  screenshot (PNG)
+  H                  this help"""
+
+
+# --- the main parameter of each scene (the +/- keys) ------------------------------------------
+@dataclass(frozen=True)
+class MainParameter:
+    """How +/- changes a scene: ``change(scene, direction) -> scene`` (the same or a rebuilt one)."""
+
+    label: str
+    describe: Callable[[object], str]
+    change: Callable[[object, int], object]
+
+
+def _change_emitter_rate(scene, direction: int):
+    rate = float(scene.emitter_rate)
+    scene.emitter_rate = rate * 1.5 if direction > 0 and rate > 0 else (100.0 if direction > 0 else rate / 1.5)
+    return scene
+
+
+def _change_lifted(scene, direction: int):
+    return type(scene)(**{**scene.params, "lifted": int(scene.params["lifted"]) + direction})
+
+
+def _change_wind(scene, direction: int):
+    wind = np.asarray(scene.wind, dtype=np.float64)
+    if not np.any(wind) and direction > 0:
+        wind = np.array([1.0, 0.0, 0.0])
+    scene.wind = wind * (1.25 if direction > 0 else 0.8)
+    return scene
+
+
+PARAMETERS = {
+    "granular": MainParameter("emitter rate", lambda s: f"{float(s.emitter_rate):.0f} particles/s",
+                              _change_emitter_rate),
+    "cradle": MainParameter("lifted balls", lambda s: str(s.params["lifted"]), _change_lifted),
+    "cloth": MainParameter("wind", lambda s: f"{float(np.linalg.norm(s.wind)):.2f} m/s", _change_wind),
+}
+
+
+def default_factory(name: str) -> Callable[..., object]:
+    """The physim scene class for ``name`` (imported on first use)."""
+    import physim.scenes
+
+    return physim.scenes.get(name)
+
+
+def read_image(framebuffer: moderngl.Framebuffer, size: tuple[int, int]) -> Image.Image:
+    """The RGB pixels of ``framebuffer`` as a Pillow image (top row first)."""
+    data = framebuffer.read(viewport=(0, 0, *size), components=3)
+    return Image.frombytes("RGB", size, data).transpose(Image.Transpose.FLIP_TOP_BOTTOM)
+
+
+class Viewer:
+    """Scene, physics clock, camera, input handling and drawing of one view.
+
+    Parameters
+    ----------
+    ctx : moderngl.Context
+    scene_options : dict
+        Per scene name, keyword arguments for its constructor (e.g. ``{"granular":
+        {"n_particles": 32768}}``).
+    factories : dict, optional
+        Scene name -> constructor; default the physim scenes (tests pass small fakes).
+    log : callable
+        Where start-up messages go (default: print to stderr).
+    """
+
+    def __init__(self, ctx: moderngl.Context, scene_options: dict | None = None,
+                 factories: dict | None = None, log: Callable[[str], None] | None = None) -> None:
+        self.ctx = ctx
+        self.renderer = Renderer(ctx)
+        self.hud, self.help_panel, self.message_panel = TextPanel(ctx), TextPanel(ctx), TextPanel(ctx)
+        self.scene_options = scene_options or {}
+        self.factories = factories or {}
+        self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.camera = OrbitCamera()
+        self.stepper = FixedStepper(1.0 / 60.0)
+        self.scene = None
+        self.scene_name = ""
+        self.paused = False
+        self.show_help = False
+        self.status = ""
+        self.grab: dict | None = None
+        self.frame_seconds = 1.0 / 60.0
+        self.physics_ms = 0.0
+        self.render_ms = 0.0
+        self.alpha = 0.0
+        self.last_frame: tuple[moderngl.Framebuffer, tuple[int, int]] | None = None
+
+    # --- scenes ---------------------------------------------------------------------------
+    def load_scene(self, name: str) -> None:
+        """Build scene ``name`` ('granular', 'cradle', 'cloth') and frame it."""
+        factory = self.factories.get(name) or default_factory(name)
+        self.log(f"viewer: {name}: {COMPILE_NOTICE}")
+        started = time.perf_counter()
+        self._use_scene(name, factory(**self.scene_options.get(name, {})))
+        self.frame_scene()
+        self.log(f"viewer: {name} ready in {time.perf_counter() - started:.1f} s")
+
+    def _use_scene(self, name: str, scene) -> None:
+        self.scene, self.scene_name = scene, name
+        self.current = snapshot(scene.draw())
+        self.previous = self.current
+        self.renderer.clear_batches()
+        self.renderer.set_ground(*self.current.bounds())
+        self.stepper.reset()
+        self.grab = None
+        self.alpha = 0.0
+
+    def reset(self) -> None:
+        """Return the scene to its initial state."""
+        self.scene.reset()
+        self._use_scene(self.scene_name, self.scene)
+        self.status = "reset"
+
+    def frame_scene(self) -> None:
+        """Point the camera at everything the scene draws."""
+        self.camera.frame(*self.current.bounds())
+
+    def change_parameter(self, direction: int) -> None:
+        """+1 / -1: change the scene's main parameter (see :data:`PARAMETERS`)."""
+        parameter = PARAMETERS.get(self.scene_name)
+        if parameter is None:
+            return
+        try:
+            scene = parameter.change(self.scene, direction)
+        except ConfigError as error:
+            self.status = str(error)
+            return
+        if scene is not self.scene:
+            self._use_scene(self.scene_name, scene)
+        self.status = f"{parameter.label}: {parameter.describe(self.scene)}"
+
+    # --- physics clock ----------------------------------------------------------------------
+    def _step(self, dt: float) -> None:
+        self._pull_grabbed(dt)
+        started = time.perf_counter()
+        self.scene.step(dt)
+        self.physics_ms = 1e3 * (time.perf_counter() - started)
+        self.previous = self.current
+        self.current = snapshot(self.scene.draw())
+
+    def update(self, elapsed_seconds: float) -> None:
+        """Advance physics by ``elapsed_seconds`` of wall-clock time (whole 1/60 s steps)."""
+        if elapsed_seconds > 0:
+            self.frame_seconds += 0.1 * (elapsed_seconds - self.frame_seconds)
+        if self.paused or self.scene is None:
+            return
+        try:
+            self.alpha = self.stepper.advance(elapsed_seconds, self._step)
+        except SimulationDiverged as error:
+            self.paused = True
+            self.status = f"paused: {error}"
+
+    def single_step(self) -> None:
+        """One physics step (used while paused)."""
+        try:
+            self._step(self.stepper.dt)
+        except SimulationDiverged as error:
+            self.status = f"paused: {error}"
+        self.alpha = 1.0
+
+    # --- input ------------------------------------------------------------------------------
+    def key(self, name: str) -> None:
+        """Handle a key by name: '1'..'3', 'r', 'space', 'p', 'n', '.', 'h', '+', '-', 's', 'f'."""
+        if name in SCENE_KEYS:
+            self.load_scene(SCENE_KEYS[name])
+        elif name == "r":
+            self.reset()
+        elif name in ("space", "p"):
+            self.paused = not self.paused
+            self.status = "paused" if self.paused else ""
+            self.alpha = 1.0 if self.paused else self.alpha
+        elif name in ("n", ".") and self.paused:
+            self.single_step()
+        elif name == "h":
+            self.show_help = not self.show_help
+        elif name in ("+", "-"):
+            self.change_parameter(+1 if name == "+" else -1)
+        elif name == "s":
+            self.status = f"saved {self.screenshot()}"
+        elif name == "f":
+            self.frame_scene()
+
+    def mouse_press(self, x: float, y: float, button: str, ctrl: bool, size: tuple[int, int]) -> None:
+        """A button went down at window pixel (x, y) (origin bottom-left)."""
+        if button == "left" and ctrl:
+            self.grab = self._pick(x, y, size)
+
+    def mouse_drag(self, x: float, y: float, dx: float, dy: float, button: str, size: tuple[int, int]) -> None:
+        """The cursor moved by (dx, dy) pixels with ``button`` held."""
+        if self.grab is not None and button == "left":
+            self.grab["ray"] = self.camera.ray(x, y, *size)
+        elif button == "left":
+            self.camera.orbit(dx, dy)
+        elif button == "right":
+            self.camera.pan(dx, dy, size[1])
+
+    def mouse_release(self) -> None:
+        self.grab = None
+
+    def scroll(self, clicks: float) -> None:
+        self.camera.zoom(clicks)
+
+    def _pick(self, x: float, y: float, size: tuple[int, int]) -> dict | None:
+        """The scene row nearest the cursor ray within a pick radius, with its depth along the ray."""
+        origin, direction = self.camera.ray(x, y, *size)
+        positions = np.asarray(self.scene.positions)
+        low, high = self.current.bounds()
+        radii = [float(np.max(batch.radii)) for batch in self.current.spheres if len(batch.centers)]
+        # Spheres are hit where the ray meets them; bare points (cloth vertices) within 3 % of
+        # the scene's size.
+        tolerance = max(radii) if radii else 0.03 * float(np.linalg.norm(high - low))
+        along = (positions - origin) @ direction
+        distance = np.linalg.norm(positions - origin - along[:, None] * direction, axis=1)
+        hits = np.flatnonzero((distance < tolerance) & (along > 0))
+        if hits.size == 0:
+            return None
+        index = int(hits[np.argmin(along[hits])])
+        return {"index": index, "depth": float(along[index]), "ray": (origin, direction)}
+
+    def _pull_grabbed(self, dt: float) -> None:
+        if self.grab is None:
+            return
+        origin, direction = self.grab["ray"]
+        index = self.grab["index"]
+        target = origin + self.grab["depth"] * direction
+        position, velocity = self.scene.positions[index], self.scene.velocities[index]
+        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity
+        self.scene.velocities[index] = velocity + dt * pull
+
+    # --- drawing ----------------------------------------------------------------------------
+    def counts(self) -> str:
+        """What is on screen, e.g. 'spheres 2000 | capsules 2 | mesh 400 vertices, 722 triangles'."""
+        parts = []
+        spheres = sum(len(b.centers) for b in self.current.spheres)
+        if spheres:
+            parts.append(f"spheres {spheres}")
+        capsules = sum(len(b.p0) for b in self.current.capsules)
+        if capsules:
+            parts.append(f"capsules {capsules}")
+        for mesh in self.current.meshes:
+            parts.append(f"mesh {len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles")
+        constraints = getattr(self.scene, "n_constraints", None)
+        if constraints is not None:
+            parts.append(f"constraints {int(constraints)}")
+        return " | ".join(parts)
+
+    def hud_text(self) -> str:
+        parameter = PARAMETERS.get(self.scene_name)
+        lines = [
+            f"{self.scene_name}   t = {self.scene.time:.2f} s   step {self.scene.steps}"
+            + ("   PAUSED" if self.paused else ""),
+            f"FPS {1.0 / max(self.frame_seconds, 1e-6):.0f}   physics {self.physics_ms:.1f} ms/step   "
+            f"render {self.render_ms:.1f} ms   draw calls {self.renderer.draw_calls}",
+            self.counts(),
+        ]
+        if parameter is not None:
+            lines.append(f"{parameter.label} {parameter.describe(self.scene)}  (+/-)")
+        lines.append(self.status or "H: help")
+        return "\n".join(lines)
+
+    def render(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], hud: bool = True) -> None:
+        """Draw the current frame (positions interpolated by alpha) into ``framebuffer``."""
+        started = time.perf_counter()
+        self.renderer.draw_calls = 0
+        shown = self.current if self.paused else interpolate(self.previous, self.current, self.alpha)
+        self.renderer.render(shown, self.camera, framebuffer, size)
+        if hud:
+            self.hud.set_text(self.hud_text())
+            self.renderer.draw_overlay(self.hud.texture, self.hud.rectangle(size, "top-left"))
+            if self.show_help:
+                self.help_panel.set_text(HELP)
+                self.renderer.draw_overlay(self.help_panel.texture, self.help_panel.rectangle(size, "center"))
+        self.ctx.finish()
+        self.render_ms = 1e3 * (time.perf_counter() - started)
+        self.last_frame = (framebuffer, size)
+
+    def render_message(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], text: str) -> None:
+        """A plain frame with ``text`` in the middle (the start-up notice)."""
+        framebuffer.use()
+        framebuffer.clear(0.12, 0.13, 0.16, 1.0)
+        self.message_panel.set_text(text)
+        self.renderer.draw_overlay(self.message_panel.texture, self.message_panel.rectangle(size, "center"))
+
+    def screenshot(self, path: str | Path | None = None) -> Path:
+        """Save the last rendered frame as PNG (default ``screenshot_<scene>_<step>.png``)."""
+        framebuffer, size = self.last_frame
+        path = Path(path or f"screenshot_{self.scene_name}_{self.scene.steps:06d}.png")
+        read_image(framebuffer, size).save(path)
+        return path

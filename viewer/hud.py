@@ -1,0 +1,61 @@
+"""On-screen text (HUD, help, start-up message): Pillow draws it, one textured quad shows it.
+
+Text is rasterised on the CPU only when it changes and uploaded into a texture that is re-created
+only when it must grow, so the HUD costs one draw call and works the same in a window and in an
+offscreen EGL context (pyglet's own text renderer would need pyglet's GL context).
+"""
+
+from __future__ import annotations
+
+import moderngl
+from PIL import Image, ImageDraw, ImageFont
+
+FONT_SIZE = 15
+PADDING = 8
+
+
+class TextPanel:
+    """A block of text on a translucent dark panel, anchored to a corner of the frame."""
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.ctx = ctx
+        self.font = ImageFont.load_default(size=FONT_SIZE)
+        self.text = None
+        self.texture: moderngl.Texture | None = None
+        self.size = (0, 0)
+
+    def set_text(self, text: str) -> None:
+        """Rasterise ``text`` (several lines) unless it is already shown."""
+        if text == self.text:
+            return
+        self.text = text
+        measure = ImageDraw.Draw(Image.new("RGBA", (1, 1)))
+        left, top, right, bottom = measure.multiline_textbbox((0, 0), text, font=self.font, spacing=4)
+        size = (int(right) + 2 * PADDING, int(bottom) + 2 * PADDING)
+        image = Image.new("RGBA", size, (20, 22, 28, 170))
+        ImageDraw.Draw(image).multiline_text((PADDING, PADDING), text, font=self.font,
+                                             fill=(240, 240, 240, 255), spacing=4)
+        if self.texture is None or self.texture.size[0] < size[0] or self.texture.size[1] < size[1]:
+            if self.texture is not None:
+                self.texture.release()
+            capacity = (max(size[0], 64), max(size[1], 32))
+            self.texture = self.ctx.texture(capacity, 4)
+            self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        canvas = Image.new("RGBA", self.texture.size, (0, 0, 0, 0))
+        canvas.paste(image, (0, 0))
+        self.texture.write(canvas.tobytes())
+        self.size = size
+
+    def rectangle(self, frame_size: tuple[int, int], corner: str) -> tuple[float, float, float, float]:
+        """NDC rectangle (x0, y0, x1, y1) putting the whole texture at ``corner``
+        ('top-left', 'top-right' or 'center') of a frame of ``frame_size`` pixels."""
+        width, height = frame_size
+        texture_width, texture_height = self.texture.size
+        if corner == "top-left":
+            x0, y1 = 10, height - 10
+        elif corner == "top-right":
+            x0, y1 = width - 10 - self.size[0], height - 10
+        else:
+            x0, y1 = (width - self.size[0]) // 2, (height + self.size[1]) // 2
+        x1, y0 = x0 + texture_width, y1 - texture_height
+        return (2 * x0 / width - 1, 2 * y0 / height - 1, 2 * x1 / width - 1, 2 * y1 / height - 1)
