@@ -74,6 +74,17 @@ def _dot(a, b):
 
 
 @numba.njit(cache=True, inline="always")
+def _length_direction(d):
+    """``|d|`` and ``d / |d|`` (zeros for d = 0), scaled first so tiny or huge d stay exact."""
+    largest = max(abs(d[0]), abs(d[1]), abs(d[2]))
+    if largest == 0.0:
+        return 0.0, (0.0, 0.0, 0.0)
+    x, y, z = d[0] / largest, d[1] / largest, d[2] / largest
+    norm = math.sqrt(x * x + y * y + z * z)
+    return largest * norm, (x / norm, y / norm, z / norm)
+
+
+@numba.njit(cache=True, inline="always")
 def _clamp(x, low, high):
     return min(max(x, low), high)
 
@@ -81,10 +92,9 @@ def _clamp(x, low, high):
 @numba.njit(cache=True, inline="always")
 def _any_perpendicular(axis):
     """A unit vector perpendicular to ``axis`` (or +y if ``axis`` is zero)."""
-    length = math.sqrt(_dot(axis, axis))
+    length, (ax, ay, az) = _length_direction(axis)
     if length == 0.0:
         return 0.0, 1.0, 0.0
-    ax, ay, az = axis[0] / length, axis[1] / length, axis[2] / length
     # cross with the coordinate axis least aligned with ``axis``
     if abs(ax) <= abs(ay) and abs(ax) <= abs(az):
         px, py, pz = 0.0, az, -ay
@@ -118,9 +128,9 @@ def contact_sphere_sphere(center, radius, other_center, other_radius):
     this one; coincident centres use +y.  ``point`` is on the other sphere's surface.
     """
     c, other = _v(center), _v(other_center)
-    d = _sub(c, other)
-    distance = math.sqrt(_dot(d, d))
-    normal = (d[0] / distance, d[1] / distance, d[2] / distance) if distance > 0.0 else (0.0, 1.0, 0.0)
+    distance, normal = _length_direction(_sub(c, other))
+    if distance == 0.0:
+        normal = (0.0, 1.0, 0.0)
     r = float(other_radius)
     depth = float(radius) + r - distance
     return depth > 0.0, normal, depth, _add_scaled(other, r, normal)
@@ -154,11 +164,8 @@ def contact_sphere_capsule(center, radius, a, b, capsule_radius):
     d = _sub(c, closest)
     if 0.0 < s < 1.0:  # beside the body: keep only the part perpendicular to the axis
         d = _add_scaled(d, -_dot(d, axis) / _dot(axis, axis), axis)
-    distance = math.sqrt(_dot(d, d))
-    scale = math.sqrt(_dot(axis, axis)) + math.sqrt(_dot(_sub(c, a), _sub(c, a)))
-    if distance > 1e-13 * scale:
-        normal = (d[0] / distance, d[1] / distance, d[2] / distance)
-    else:
+    distance, normal = _length_direction(d)
+    if distance <= 1e-13 * (_length_direction(axis)[0] + _length_direction(_sub(c, a))[0]):
         normal = _any_perpendicular(axis)
     r = float(capsule_radius)
     depth = float(radius) + r - distance
@@ -190,9 +197,8 @@ def contact_sphere_in_aabb(center, radius, box_min, box_max):
     dx, below_x, above_x = _wall_axis(c[0], low[0], high[0], r)
     dy, below_y, above_y = _wall_axis(c[1], low[1], high[1], r)
     dz, below_z, above_z = _wall_axis(c[2], low[2], high[2], r)
-    depth = math.sqrt(dx * dx + dy * dy + dz * dz)
+    depth, normal = _length_direction((dx, dy, dz))
     if depth > 0.0:
-        normal = (dx / depth, dy / depth, dz / depth)
         return True, normal, depth, _add_scaled((c[0] + dx, c[1] + dy, c[2] + dz), -r, normal)
     gap = min(below_x, above_x, below_y, above_y, below_z, above_z)
     if gap == below_x:  # ties resolved x before y before z, min wall before max wall
@@ -219,10 +225,8 @@ def contact_sphere_aabb(center, radius, box_min, box_max):
     """
     c, low, high = _v(center), _v(box_min), _v(box_max)
     closest = (_clamp(c[0], low[0], high[0]), _clamp(c[1], low[1], high[1]), _clamp(c[2], low[2], high[2]))
-    d = _sub(c, closest)
-    distance = math.sqrt(_dot(d, d))
+    distance, normal = _length_direction(_sub(c, closest))
     if distance > 0.0:  # outside (a centre on the surface takes the face branch below)
-        normal = (d[0] / distance, d[1] / distance, d[2] / distance)
         depth = float(radius) - distance
         return depth > 0.0, normal, depth, closest
     best, axis, sign = INF, 0, -1.0
