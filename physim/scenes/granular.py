@@ -14,30 +14,31 @@ Every step runs one pipeline, all of it in Numba kernels::
 
     emit (counter-based jitter)            -> new particles on the emitter's lower half
     per substep h = dt / substeps:
-        neighbour list still valid?        -> else rebuild it from physim.grid (hashed grid)
+        neighbour list still valid?        -> else rebuild it from physim.grid (dense grid)
         "pbd": predict -> Jacobi contact projection x iterations -> v = dx/h -> velocity pass
         "dem": one step of a physim.integrators kernel with the spring-dashpot force law
 
 Why a Verlet neighbour list.  Contacts are searched among the pairs closer than
-``2 r + skin`` at the last rebuild (a CSR list: ``start`` (N+1,), ``index``); the list stays
+``2 r + skin`` at the last rebuild (``neighbours`` (N, K), ``neighbour_counts``); the list stays
 valid while every particle has moved less than ``skin / 2`` since, so a settled pile rebuilds
 almost never and a pouring one about once per substep.  The rebuild positions are part of the
 state, so a checkpoint reproduces the same lists and a resumed run stays bitwise identical.
 
 Why Jacobi with gathering.  Each particle sums the corrections of all its contacts (reading
 only the previous iterate) and writes only its own row, so the kernels run in parallel with
-no races and give bitwise the same result for any thread count.  Particle-particle
-corrections are averaged (scaled by ``min(1, RELAXATION / contacts)``, Macklin et al. 2014);
-the static obstacles (walls, cylinders, emitter) are then projected exactly per particle.
+no races and give bitwise the same result for any thread count.  Corrections between particles
+are shared by contact weight (``_share``) and averaged (``min(1, RELAXATION / contacts)``,
+Macklin et al. 2014); the static obstacles (walls, cylinders, emitter) are then projected exactly per particle.
 
-Inactive particles (not emitted yet) are parked far outside the box, each in its own grid
-cell, so the grid and every buffer keep one size for the whole run.
+Inactive particles (not emitted yet) are parked far outside the box, in a grid cell no particle
+in the box ever visits, so the grid and every buffer keep one size for the whole run.
 
 See docs/physics/granular.md for the equations, the stability limits and the measurements.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -49,7 +50,7 @@ from .. import _validate
 from ..collide import contact_sphere_capsule, contact_sphere_in_aabb, contact_sphere_sphere
 from ..draw import Boxes, Capsules, DrawList, Spheres
 from ..errors import ConfigError
-from ..grid import HASHED_NEIGHBOUR_CELLS, CELL_MARGIN, UniformGrid, hashed_cell, hashed_neighbour_range
+from ..grid import CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, dense_cell, dense_neighbour_range
 from ..integrators import METHODS, coefficients
 from .base import Scene
 
@@ -77,6 +78,15 @@ GAP = 0.1
 #: particles entered with is diverged: both contact models only dissipate (up to PBD's
 #: overlap resolution and DEM's integration error), runaway growth crosses it within steps.
 ENERGY_BOUND = 2.0
+#: Weight of an obstacle contact in the Jacobi shares (``_share``): a particle pressed against
+#: a wall counts as eight particle contacts, so a particle landing on it takes ~9/10 of the overlap.
+OBSTACLE_WEIGHT = 8
+#: Post-stabilisation of PBD: at the end of a step, position-only passes (at most
+#: MAX_STABILIZATION) until no particle overlap exceeds STABILIZATION_TOLERANCE r.
+STABILIZATION_TOLERANCE = 0.01
+MAX_STABILIZATION = 4
+#: Below this many active particles a step runs on one thread (see ``_threads_for``).
+PARALLEL_THRESHOLD = 1000
 #: Obstacle contacts per particle: the container, the two cylinders, the emitter.
 _CONTAINER, _EMITTER = 0, 3
 N_OBSTACLES = 4
@@ -208,34 +218,52 @@ class Workspace:
     Attributes
     ----------
     grid : UniformGrid
-        Hashed grid of cell ``(2 + SKIN) r``.
-    start : (N+1,) int64, index : (capacity,) int64
-        CSR neighbour list: candidates of particle i are ``index[start[i]:start[i+1]]``.
-    pair_lambda : (capacity,) float64
+        Dense grid of cell ``(2 + SKIN) r`` over the box plus two cells on every side.
+    neighbours : (N, K) int64, neighbour_counts : (N,) int64
+        Verlet list: the candidates of particle i are ``neighbours[i, :neighbour_counts[i]]``.
+    pair_lambda : (N, K) float64
         Normal correction of each candidate contact in the current substep (m).
     obstacle_lambda : (N, 4) float64
         The same for the container, the two cylinders and the emitter.
     previous, pre_velocities, deltas : (N, 3) float64
         x and v at the start of the substep (after gravity), Jacobi corrections.
-    counts : (N,) int64
-        Particle contacts per particle in the current Jacobi pass.
+    contacts, next_contacts : (N,) int64
+        Particle contacts per particle in the last and the current Jacobi pass.
+    supports : (N,) int64
+        Obstacle contacts per particle in the current substep.
+    depths : (N,) float64
+        Deepest particle overlap of each particle in the last Jacobi pass (m).
     built : bool
         The list matches ``state.reference_positions``.
     """
 
+    #: Initial candidates per particle; a dense pile has about 15 within (2 + SKIN) r.
+    CAPACITY = 24
+
     def __init__(self, model: GranularModel) -> None:
         n = model.n_particles
-        self.grid = UniformGrid((2.0 * model.radius + model.skin) * (1.0 + CELL_MARGIN))
-        self.start = np.zeros(n + 1, dtype=np.int64)
-        capacity = 16 * n
-        self.index = np.zeros(capacity, dtype=np.int64)
-        self.pair_lambda = np.zeros(capacity, dtype=np.float64)
+        cell = (2.0 * model.radius + model.skin) * (1.0 + CELL_MARGIN)
+        # Two spare cells around the box: the parked slots all clamp into the corner cell, which
+        # no neighbour loop of a particle in the box (or slightly out of it) ever visits.
+        dims = np.ceil((model.box_max - model.box_min) / cell).astype(np.int64) + 4
+        self.grid = UniformGrid(cell, origin=model.box_min - 2.0 * cell, dims=dims)
+        self.neighbour_counts = np.zeros(n, dtype=np.int64)
+        self.resize(self.CAPACITY)
         self.obstacle_lambda = np.zeros((n, N_OBSTACLES), dtype=np.float64)
         self.previous = np.zeros((n, 3), dtype=np.float64)
         self.pre_velocities = np.zeros((n, 3), dtype=np.float64)
         self.deltas = np.zeros((n, 3), dtype=np.float64)
-        self.counts = np.zeros(n, dtype=np.int64)
+        self.contacts = np.zeros(n, dtype=np.int64)
+        self.next_contacts = np.zeros(n, dtype=np.int64)
+        self.supports = np.zeros(n, dtype=np.int64)
+        self.depths = np.zeros(n, dtype=np.float64)
         self.built = False
+
+    def resize(self, capacity: int) -> None:
+        """Make room for ``capacity`` candidates per particle (the list must be rebuilt)."""
+        n = self.neighbour_counts.shape[0]
+        self.neighbours = np.zeros((n, capacity), dtype=np.int64)
+        self.pair_lambda = np.zeros((n, capacity), dtype=np.float64)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -299,44 +327,31 @@ def _emit(positions, velocities, active, debt, rate, dt, radius, mass, center, e
 
 
 # ----------------------------------------------------------------------------------------------
-# Neighbour list (Verlet list over the hashed grid of physim.grid)
+# Neighbour list (Verlet list over the dense grid of physim.grid)
 # ----------------------------------------------------------------------------------------------
 
 @numba.njit(parallel=True, cache=True)
-def _scan_neighbours(positions, n, cutoff2, origin, inv_cell, table_mask, cell_start, sorted_ids,
-                     sorted_keys, write, start, index, counts):
-    """Count (``write`` False) or write the candidates j != i closer than sqrt(cutoff2)."""
+def _scan_neighbours(positions, n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, neighbours,
+                     counts):
+    """Write the candidates j != i closer than sqrt(cutoff2) into row i of ``neighbours`` (N, K)
+    (in grid order, at most K) and their number into ``counts`` (which may exceed K)."""
+    capacity = neighbours.shape[1]
     for i in prange(n):
         x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
-        cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+        cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
         found = 0
-        base = start[i] if write else 0
-        for neighbour in range(HASHED_NEIGHBOUR_CELLS):
-            first, last, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
+        for row in range(DENSE_NEIGHBOUR_ROWS):
+            first, last = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
             for slot in range(first, last):
-                if sorted_keys[slot] != key:
-                    continue
                 j = sorted_ids[slot]
                 dx = positions[j, 0] - x
                 dy = positions[j, 1] - y
                 dz = positions[j, 2] - z
-                if j != i and j < n and dx * dx + dy * dy + dz * dz < cutoff2:
-                    if write:
-                        index[base + found] = j
+                if j != i and dx * dx + dy * dy + dz * dz < cutoff2:
+                    if found < capacity:
+                        neighbours[i, found] = j
                     found += 1
-        if not write:
-            counts[i] = found
-
-
-@numba.njit(cache=True)
-def _prefix_sum(counts, n, start):
-    """``start[i] = sum(counts[:i])`` for i <= n; returns the total."""
-    total = 0
-    for i in range(n):
-        start[i] = total
-        total += counts[i]
-    start[n] = total
-    return total
+        counts[i] = found
 
 
 @numba.njit(cache=True)
@@ -352,22 +367,69 @@ def _needs_rebuild(x, v, reference, n, h, half_skin):
 
 def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: Workspace,
                         positions: np.ndarray) -> None:
-    """Build the CSR list from ``positions`` (all N rows; the parked ones are skipped)."""
+    """Build the neighbour list from ``positions`` (all N rows; the parked ones are skipped)."""
     n = int(state.active[0])
     grid = workspace.grid.build(positions)
-    origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys = grid.arrays
     cutoff2 = (2.0 * model.radius + model.skin) ** 2
-    scan = (positions, n, cutoff2, origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys)
-    _scan_neighbours(*scan, False, workspace.start, workspace.index, workspace.counts)
-    total = _prefix_sum(workspace.counts, n, workspace.start)
-    if total > workspace.index.shape[0]:  # rare growth (a denser pile than ever before)
-        workspace.index = np.zeros(2 * total, dtype=np.int64)
-        workspace.pair_lambda = np.zeros(2 * total, dtype=np.float64)
-    _scan_neighbours(*scan, True, workspace.start, workspace.index, workspace.counts)
+    _scan_neighbours(positions, n, cutoff2, *grid.arrays, workspace.neighbours, workspace.neighbour_counts)
+    most = int(workspace.neighbour_counts[:n].max()) if n else 0
+    if most > workspace.neighbours.shape[1]:  # rare growth: a denser pile than ever before
+        workspace.resize(most)
+        _scan_neighbours(positions, n, cutoff2, *grid.arrays, workspace.neighbours, workspace.neighbour_counts)
     if positions is not state.reference_positions:
         np.copyto(state.reference_positions, positions)
     state.neighbours_valid[0] = 1
     workspace.built = True
+
+
+# ----------------------------------------------------------------------------------------------
+# Obstacles: the container, the two cylinders, the emitter (narrow phase from physim.collide)
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, inline="always")
+def _near_obstacle(k, x, y, z, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
+    """Cheap reject: False when the particle certainly does not touch obstacle ``k``."""
+    if k == _CONTAINER:
+        return (x - radius <= box_min[0] or x + radius >= box_max[0] or y - radius <= box_min[1]
+                or y + radius >= box_max[1] or z - radius <= box_min[2] or z + radius >= box_max[2])
+    if k == _EMITTER:
+        dx, dy, dz = x - emitter_center[0], y - emitter_center[1], z - emitter_center[2]
+        reach = emitter_radius + radius
+        return dx * dx + dy * dy + dz * dz < reach * reach
+    c = k - 1
+    reach = capsules[c, 6] + radius  # the capsule's bounding box grown by the particle radius
+    return (min(capsules[c, 0], capsules[c, 3]) - reach < x < max(capsules[c, 0], capsules[c, 3]) + reach
+            and min(capsules[c, 1], capsules[c, 4]) - reach < y < max(capsules[c, 1], capsules[c, 4]) + reach
+            and min(capsules[c, 2], capsules[c, 5]) - reach < z < max(capsules[c, 2], capsules[c, 5]) + reach)
+
+
+@numba.njit(cache=True, inline="always")
+def _obstacle_contact(k, x, y, z, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
+    """Contact (hit, normal, depth) of a particle with obstacle ``k`` (container, cylinders, emitter).
+
+    ``box_min``, ``box_max``, ``emitter_center`` are 3-tuples: no array views in parallel loops.
+    """
+    center = (x, y, z)
+    if k == _CONTAINER:
+        hit, normal, depth, _ = contact_sphere_in_aabb(center, radius, box_min, box_max)
+    elif k == _EMITTER:
+        hit, normal, depth, _ = contact_sphere_sphere(center, radius, emitter_center, emitter_radius)
+    else:
+        c = k - 1
+        hit, normal, depth, _ = contact_sphere_capsule(
+            center, radius, (capsules[c, 0], capsules[c, 1], capsules[c, 2]),
+            (capsules[c, 3], capsules[c, 4], capsules[c, 5]), capsules[c, 6])
+    return hit, normal, depth
+
+
+@numba.njit(parallel=True, cache=True)
+def _obstacle_depths(x, n, radius, box_min, box_max, capsules, emitter_center, emitter_radius, out):
+    """Penetration depth (m, 0 when apart) of every particle into each obstacle: out (n, 4)."""
+    for i in prange(n):
+        for k in range(N_OBSTACLES):
+            hit, _, depth = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                              capsules, emitter_center, emitter_radius)
+            out[i, k] = depth if hit else 0.0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -377,79 +439,123 @@ def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: W
 # ----------------------------------------------------------------------------------------------
 
 @numba.njit(parallel=True, cache=True)
-def _predict(x, v, previous, pre_velocities, n, gravity, h):
-    """v += h g; remember x and v; x += h v (symplectic Euler prediction)."""
+def _predict(x, v, previous, pre_velocities, n, neighbour_counts, pair_lambda, obstacle_lambda, gravity, h):
+    """v += h g; remember x and v; x += h v (symplectic Euler prediction); clear the lambdas."""
+    capacity = pair_lambda.shape[1]
     for i in prange(n):
         for k in range(3):
             v[i, k] += h * gravity[k]
             pre_velocities[i, k] = v[i, k]
             previous[i, k] = x[i, k]
             x[i, k] += h * v[i, k]
+        for slot in range(min(neighbour_counts[i], capacity)):
+            pair_lambda[i, slot] = 0.0
+        for k in range(N_OBSTACLES):
+            obstacle_lambda[i, k] = 0.0
 
 
 @numba.njit(parallel=True, cache=True)
-def _solve_pair_positions(x, previous, n, start, index, pair_lambda, radius, static_friction,
-                          deltas, counts):
-    """Jacobi pass: each particle gathers half of every overlap (equal masses) plus static
-    friction (cancel the relative tangential displacement while it is below mu_s * lambda)."""
+def _count_contacts(x, n, neighbours, neighbour_counts, radius, box_min, box_max, capsules, emitter_center,
+                    emitter_radius, contacts, supports):
+    """Particle contacts (overlapping candidates) and obstacle contacts of every particle."""
+    diameter2 = 4.0 * radius * radius
+    for i in prange(n):
+        found = 0
+        for slot in range(neighbour_counts[i]):
+            j = neighbours[i, slot]
+            rx, ry, rz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+            if rx * rx + ry * ry + rz * rz < diameter2:
+                found += 1
+        contacts[i] = found
+        touching = 0
+        for k in range(N_OBSTACLES):
+            if _near_obstacle(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
+                              emitter_center, emitter_radius):
+                hit, _, _ = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                              capsules, emitter_center, emitter_radius)
+                touching += hit
+        supports[i] = touching
+
+
+@numba.njit(cache=True, inline="always")
+def _share(contacts, supports, i, j):
+    """Part of a pair correction particle i takes: w_j / (w_i + w_j), w = contacts + 8 supports.
+
+    Equal masses split 1/2 : 1/2; a particle resting on others or pressed against an obstacle
+    moves less than a free one hitting it, as if what holds it were heavier (the Jacobi
+    counterpart of shock propagation), so one iteration removes most of an impact's overlap.
+    """
+    weight_i = max(contacts[i], 1) + OBSTACLE_WEIGHT * supports[i]
+    weight_j = max(contacts[j], 1) + OBSTACLE_WEIGHT * supports[j]
+    return weight_j / (weight_i + weight_j)
+
+
+@numba.njit(cache=True, inline="always")
+def _pair_contact(x, xi, j, radius, diameter2):
+    """Contact (hit, normal, depth) of the particle at ``xi`` with particle j (equal radii),
+    rejecting apart pairs by their squared distance before the exact test."""
+    rx, ry, rz = xi[0] - x[j, 0], xi[1] - x[j, 1], xi[2] - x[j, 2]
+    if rx * rx + ry * ry + rz * rz >= diameter2:
+        return False, (0.0, 0.0, 0.0), 0.0
+    hit, normal, depth, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
+    return hit, normal, depth
+
+
+@numba.njit(parallel=True, cache=True)
+def _solve_pair_positions(x, previous, n, neighbours, neighbour_counts, pair_lambda, radius,
+                          static_friction, contacts, supports, deltas, next_contacts, depths):
+    """Jacobi pass: each particle gathers its share of every overlap plus static friction
+    (cancel the relative tangential displacement while it is below mu_s * lambda); ``depths``
+    gets each particle's deepest overlap (m)."""
     diameter2 = 4.0 * radius * radius
     for i in prange(n):
         xi = (x[i, 0], x[i, 1], x[i, 2])
         sx = sy = sz = 0.0
         found = 0
-        for slot in range(start[i], start[i + 1]):
-            j = index[slot]
-            rx, ry, rz = xi[0] - x[j, 0], xi[1] - x[j, 1], xi[2] - x[j, 2]
-            if rx * rx + ry * ry + rz * rz >= diameter2:
-                continue
-            hit, normal, depth, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
+        deepest = 0.0
+        for slot in range(neighbour_counts[i]):
+            j = neighbours[i, slot]
+            hit, normal, depth = _pair_contact(x, xi, j, radius, diameter2)
             if not hit:
                 continue
             nx, ny, nz = normal
-            pair_lambda[slot] += depth
-            sx += 0.5 * depth * nx
-            sy += 0.5 * depth * ny
-            sz += 0.5 * depth * nz
+            deepest = max(deepest, depth)
+            lam = pair_lambda[i, slot] + depth
+            pair_lambda[i, slot] = lam
+            share = _share(contacts, supports, i, j)
+            sx += share * depth * nx
+            sy += share * depth * ny
+            sz += share * depth * nz
             # relative displacement in this substep, tangential part
             ux = (xi[0] - previous[i, 0]) - (x[j, 0] - previous[j, 0])
             uy = (xi[1] - previous[i, 1]) - (x[j, 1] - previous[j, 1])
             uz = (xi[2] - previous[i, 2]) - (x[j, 2] - previous[j, 2])
             un = ux * nx + uy * ny + uz * nz
             tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
-            if math.sqrt(tx * tx + ty * ty + tz * tz) < static_friction * pair_lambda[slot]:
-                sx -= 0.5 * tx
-                sy -= 0.5 * ty
-                sz -= 0.5 * tz
+            if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
+                sx -= share * tx
+                sy -= share * ty
+                sz -= share * tz
             found += 1
-        deltas[i, 0], deltas[i, 1], deltas[i, 2] = sx, sy, sz
-        counts[i] = found
-
-
-@numba.njit(cache=True, inline="always")
-def _obstacle_contact(k, x, y, z, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
-    """Contact (hit, normal, depth) of a particle with obstacle ``k`` (container, cylinders, emitter)."""
-    center = (x, y, z)
-    if k == _CONTAINER:
-        hit, normal, depth, _ = contact_sphere_in_aabb(center, radius, box_min, box_max)
-    elif k == _EMITTER:
-        hit, normal, depth, _ = contact_sphere_sphere(center, radius, emitter_center, emitter_radius)
-    else:
-        c = capsules[k - 1]
-        hit, normal, depth, _ = contact_sphere_capsule(center, radius, (c[0], c[1], c[2]),
-                                                       (c[3], c[4], c[5]), c[6])
-    return hit, normal, depth
+        scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
+        deltas[i, 0] = scale * sx
+        deltas[i, 1] = scale * sy
+        deltas[i, 2] = scale * sz
+        next_contacts[i] = found
+        depths[i] = deepest
 
 
 @numba.njit(parallel=True, cache=True)
-def _apply_positions(x, previous, n, deltas, counts, obstacle_lambda, radius, static_friction,
-                     box_min, box_max, capsules, emitter_center, emitter_radius):
-    """Add the averaged pair corrections, then project each obstacle exactly with static friction."""
+def _apply_positions(x, previous, n, deltas, obstacle_lambda, radius, static_friction,
+                     box_min, box_max, capsules, emitter_center, emitter_radius, supports):
+    """Add the pair corrections, then project each obstacle exactly with static friction."""
     for i in prange(n):
-        if counts[i] > 0:
-            scale = min(1.0, RELAXATION / counts[i])
-            for k in range(3):
-                x[i, k] += scale * deltas[i, k]
+        for k in range(3):
+            x[i, k] += deltas[i, k]
         for k in range(N_OBSTACLES):
+            if not _near_obstacle(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
+                                  emitter_center, emitter_radius):
+                continue
             hit, normal, depth = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
                                                    capsules, emitter_center, emitter_radius)
             if not hit:
@@ -458,14 +564,19 @@ def _apply_positions(x, previous, n, deltas, counts, obstacle_lambda, radius, st
             x[i, 0] += depth * nx
             x[i, 1] += depth * ny
             x[i, 2] += depth * nz
-            obstacle_lambda[i, k] += depth
+            lam = obstacle_lambda[i, k] + depth
+            obstacle_lambda[i, k] = lam
             ux, uy, uz = x[i, 0] - previous[i, 0], x[i, 1] - previous[i, 1], x[i, 2] - previous[i, 2]
             un = ux * nx + uy * ny + uz * nz
             tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
-            if math.sqrt(tx * tx + ty * ty + tz * tz) < static_friction * obstacle_lambda[i, k]:
+            if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
                 x[i, 0] -= tx
                 x[i, 1] -= ty
                 x[i, 2] -= tz
+        touching = 0
+        for k in range(N_OBSTACLES):
+            touching += obstacle_lambda[i, k] > 0.0
+        supports[i] = touching
 
 
 @numba.njit(parallel=True, cache=True)
@@ -497,23 +608,24 @@ def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitu
 
 
 @numba.njit(parallel=True, cache=True)
-def _solve_pair_velocities(x, v, pre_velocities, n, start, index, pair_lambda, radius, h,
-                           restitution, friction, rest_speed, deltas, counts):
+def _solve_pair_velocities(x, v, pre_velocities, n, neighbours, neighbour_counts, pair_lambda, radius, h,
+                           restitution, friction, rest_speed, contacts, supports, deltas):
     """Jacobi velocity pass over the particle contacts active in this substep.
 
-    The normal parts are averaged like the positions; the friction parts are summed, each
-    capped by its own Coulomb impulse, so friction on a particle bed keeps its full strength.
+    Both particles of a contact take the same shares as in the position pass, and the sum is
+    averaged like the positions: summed friction changes of several contacts overshoot (and make
+    a resting pile jitter).
     """
     for i in prange(n):
         xi = (x[i, 0], x[i, 1], x[i, 2])
         ax = ay = az = 0.0
         fx = fy = fz = 0.0
         found = 0
-        for slot in range(start[i], start[i + 1]):
-            lam = pair_lambda[slot]
+        for slot in range(neighbour_counts[i]):
+            lam = pair_lambda[i, slot]
             if lam <= 0.0:
                 continue
-            j = index[slot]
+            j = neighbours[i, slot]
             _, normal, _, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
             nx, ny, nz = normal
             pre_normal = ((pre_velocities[i, 0] - pre_velocities[j, 0]) * nx
@@ -522,18 +634,18 @@ def _solve_pair_velocities(x, v, pre_velocities, n, start, index, pair_lambda, r
             dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
                 nx, ny, nz, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], pre_normal, lam, h,
                 restitution, friction, rest_speed)
-            ax += 0.5 * dnx
-            ay += 0.5 * dny
-            az += 0.5 * dnz
-            fx += 0.5 * dfx
-            fy += 0.5 * dfy
-            fz += 0.5 * dfz
+            share = _share(contacts, supports, i, j)
+            ax += share * dnx
+            ay += share * dny
+            az += share * dnz
+            fx += share * dfx
+            fy += share * dfy
+            fz += share * dfz
             found += 1
         scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
-        deltas[i, 0] = scale * ax + fx
-        deltas[i, 1] = scale * ay + fy
-        deltas[i, 2] = scale * az + fz
-        counts[i] = found
+        deltas[i, 0] = scale * (ax + fx)
+        deltas[i, 1] = scale * (ay + fy)
+        deltas[i, 2] = scale * (az + fz)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -559,30 +671,52 @@ def _apply_velocities(x, v, pre_velocities, n, deltas, obstacle_lambda, radius, 
 
 
 @numba.njit(cache=True)
-def _pbd_substeps(x, v, n, previous, pre_velocities, deltas, counts, obstacle_lambda, start, index,
-                  pair_lambda, reference, gravity, radius, restitution, friction, static_friction,
-                  box_min, box_max, capsules, emitter_center, emitter_radius, h, iterations,
-                  first, substeps, half_skin, fresh_list):
+def _pbd_substeps(x, v, n, previous, pre_velocities, deltas, contacts, next_contacts, supports, depths,
+                  obstacle_lambda, neighbours,
+                  neighbour_counts, pair_lambda, reference, gravity, radius, restitution, friction,
+                  static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h,
+                  iterations, first, substeps, half_skin, fresh_list):
     """Run substeps ``first..substeps-1``; return the first one that needs a new neighbour list."""
     g = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
     rest_speed = 2.0 * g * h
     for s in range(first, substeps):
         if not (fresh_list and s == first) and _needs_rebuild(x, v, reference, n, h, half_skin):
             return s
-        _predict(x, v, previous, pre_velocities, n, gravity, h)
-        pair_lambda[:start[n]] = 0.0
-        obstacle_lambda[:n] = 0.0
+        _predict(x, v, previous, pre_velocities, n, neighbour_counts, pair_lambda, obstacle_lambda, gravity, h)
+        _count_contacts(x, n, neighbours, neighbour_counts, radius, box_min, box_max, capsules,
+                        emitter_center, emitter_radius, contacts, supports)
         for _ in range(iterations):
-            _solve_pair_positions(x, previous, n, start, index, pair_lambda, radius, static_friction,
-                                  deltas, counts)
-            _apply_positions(x, previous, n, deltas, counts, obstacle_lambda, radius, static_friction,
-                             box_min, box_max, capsules, emitter_center, emitter_radius)
+            _solve_pair_positions(x, previous, n, neighbours, neighbour_counts, pair_lambda, radius,
+                                  static_friction, contacts, supports, deltas, next_contacts, depths)
+            contacts, next_contacts = next_contacts, contacts
+            _apply_positions(x, previous, n, deltas, obstacle_lambda, radius, static_friction,
+                             box_min, box_max, capsules, emitter_center, emitter_radius, supports)
         _update_velocities(x, v, previous, n, 1.0 / h)
-        _solve_pair_velocities(x, v, pre_velocities, n, start, index, pair_lambda, radius, h,
-                               restitution, friction, rest_speed, deltas, counts)
+        _solve_pair_velocities(x, v, pre_velocities, n, neighbours, neighbour_counts, pair_lambda, radius, h,
+                               restitution, friction, rest_speed, contacts, supports, deltas)
         _apply_velocities(x, v, pre_velocities, n, deltas, obstacle_lambda, radius, h, restitution,
                           friction, rest_speed, box_min, box_max, capsules, emitter_center, emitter_radius)
+    # Post-stabilisation (as Box2D's position correction): position-only Jacobi passes until no
+    # overlap exceeds STABILIZATION_TOLERANCE r.  Velocities stay as solved, so no kinetic
+    # energy is injected; the passes run only where an impact left an overlap.
+    for _ in range(MAX_STABILIZATION):
+        _solve_pair_positions(x, previous, n, neighbours, neighbour_counts, pair_lambda, radius, 0.0,
+                              contacts, supports, deltas, next_contacts, depths)
+        if _largest(depths, n) <= STABILIZATION_TOLERANCE * radius:
+            break
+        contacts, next_contacts = next_contacts, contacts
+        _apply_positions(x, previous, n, deltas, obstacle_lambda, radius, 0.0, box_min, box_max, capsules,
+                         emitter_center, emitter_radius, supports)
     return substeps
+
+
+@numba.njit(cache=True)
+def _largest(values, n):
+    """max(values[:n]) (0 for n = 0)."""
+    largest = 0.0
+    for i in range(n):
+        largest = max(largest, values[i])
+    return largest
 
 
 # ----------------------------------------------------------------------------------------------
@@ -607,13 +741,13 @@ def _dem_force(nx, ny, nz, depth, vx, vy, vz, stiffness, damping, tangential_vis
 
 
 @numba.njit(parallel=True, cache=True)
-def dem_accelerations(x, v, t, out, start, index, radius, inv_mass, gravity, stiffness, pair_damping,
+def dem_accelerations(x, v, t, out, neighbours, neighbour_counts, radius, inv_mass, gravity, stiffness, pair_damping,
                       wall_damping, pair_tangential, wall_tangential, friction, box_min, box_max,
                       capsules, emitter_center, emitter_radius):
     """Accelerations (m/s^2) of the DEM model: gravity plus every contact force over m.
 
     The ``accel(x, v, t, out, *args)`` of :mod:`physim.integrators`.  ``x``, ``v`` (n, 3) are the
-    active particles; each one gathers its own forces from the CSR list (``start``, ``index``),
+    active particles; each one gathers its own forces from the Verlet list (``neighbours``),
     and the pair force is computed bitwise antisymmetrically (n_ji = -n_ij, v_ji = -v_ij), so
     the total momentum changes only by rounding.
     """
@@ -621,12 +755,9 @@ def dem_accelerations(x, v, t, out, start, index, radius, inv_mass, gravity, sti
     for i in prange(x.shape[0]):
         xi = (x[i, 0], x[i, 1], x[i, 2])
         fx = fy = fz = 0.0
-        for slot in range(start[i], start[i + 1]):
-            j = index[slot]
-            rx, ry, rz = xi[0] - x[j, 0], xi[1] - x[j, 1], xi[2] - x[j, 2]
-            if rx * rx + ry * ry + rz * rz >= diameter2:
-                continue
-            hit, normal, depth, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
+        for slot in range(neighbour_counts[i]):
+            j = neighbours[i, slot]
+            hit, normal, depth = _pair_contact(x, xi, j, radius, diameter2)
             if not hit:
                 continue
             cx, cy, cz = _dem_force(normal[0], normal[1], normal[2], depth, v[i, 0] - v[j, 0],
@@ -636,6 +767,9 @@ def dem_accelerations(x, v, t, out, start, index, radius, inv_mass, gravity, sti
             fy += cy
             fz += cz
         for k in range(N_OBSTACLES):
+            if not _near_obstacle(k, xi[0], xi[1], xi[2], radius, box_min, box_max, capsules,
+                                  emitter_center, emitter_radius):
+                continue
             hit, normal, depth = _obstacle_contact(k, xi[0], xi[1], xi[2], radius, box_min, box_max,
                                                    capsules, emitter_center, emitter_radius)
             if hit:
@@ -677,16 +811,6 @@ def _energies(x, v, n, mass, gravity, potential_offset):
         kinetic += v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
         potential += potential_offset - (gravity[0] * x[i, 0] + gravity[1] * x[i, 1] + gravity[2] * x[i, 2])
     return 0.5 * mass * kinetic, mass * potential
-
-
-@numba.njit(parallel=True, cache=True)
-def _obstacle_depths(x, n, radius, box_min, box_max, capsules, emitter_center, emitter_radius, out):
-    """Penetration depth (m, 0 when apart) of every particle into each obstacle: out (n, 4)."""
-    for i in prange(n):
-        for k in range(N_OBSTACLES):
-            hit, _, depth = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
-                                              capsules, emitter_center, emitter_radius)
-            out[i, k] = depth if hit else 0.0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -747,11 +871,17 @@ def build_granular(n_particles: int = 2000, radius: float = 0.05, density: float
         potential_offset=float(np.max(corners @ gravity)), seed=seed)
 
 
+def obstacle_args(model: GranularModel) -> tuple:
+    """``(box_min, box_max, capsules, emitter_center, emitter_radius)`` as the kernels take them
+    (3-tuples of floats, the (2, 7) capsule array, a float)."""
+    return (tuple(float(c) for c in model.box_min), tuple(float(c) for c in model.box_max), model.capsules,
+            tuple(float(c) for c in model.emitter_center), float(model.emitter_radius))
+
+
 def _clear_of_obstacles(model: GranularModel, points: np.ndarray, clearance: float) -> np.ndarray:
     """Mask of the points at least ``clearance`` (m) from both cylinders and the emitter."""
     depths = np.zeros((points.shape[0], N_OBSTACLES))
-    _obstacle_depths(points, points.shape[0], clearance, model.box_min, model.box_max, model.capsules,
-                     model.emitter_center, model.emitter_radius, depths)
+    _obstacle_depths(points, points.shape[0], clearance, *obstacle_args(model), depths)
     return np.all(depths[:, 1:] <= 0.0, axis=1)
 
 
@@ -793,11 +923,8 @@ def prefill_positions(model: GranularModel) -> np.ndarray:
 
 
 def parking_positions(model: GranularModel, n: int) -> np.ndarray:
-    """Where the not-yet-emitted slots wait: far below the box, one grid cell each (m)."""
-    cell = 2.0 * (2.0 * model.radius + model.skin)
-    slots = np.arange(n, dtype=np.float64)
-    return np.stack([model.box_min[0] - 10.0 - cell * slots, np.full(n, model.box_min[1] - 10.0),
-                     np.full(n, model.box_min[2] - 10.0)], axis=1)
+    """Where the not-yet-emitted slots wait: 10 m below the box's lower corner (m)."""
+    return np.tile(model.box_min - 10.0, (n, 1))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -831,32 +958,47 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
         return
     half_skin = 0.5 * model.skin
     done = 0
-    while done < model.substeps:
-        fresh = False
-        if state.neighbours_valid[0] == 0:
-            _rebuild_neighbours(model, state, workspace, state.positions)
-            fresh = True  # the first substep runs on it even if a particle is faster than skin/2h
-        elif not workspace.built:  # after a load: the same list the uninterrupted run has
-            _rebuild_neighbours(model, state, workspace, state.reference_positions)
-        done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
-        if done < model.substeps:
-            state.neighbours_valid[0] = 0
+    with _threads_for(n):
+        while done < model.substeps:
+            fresh = False
+            if state.neighbours_valid[0] == 0:
+                _rebuild_neighbours(model, state, workspace, state.positions)
+                fresh = True  # the first substep runs on it even if a particle is faster than skin/2h
+            elif not workspace.built:  # after a load: the same list the uninterrupted run has
+                _rebuild_neighbours(model, state, workspace, state.reference_positions)
+            done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
+            if done < model.substeps:
+                state.neighbours_valid[0] = 0
+
+
+@contextlib.contextmanager
+def _threads_for(n: int):
+    """Run small scenes on one thread: below PARALLEL_THRESHOLD particles a parallel launch
+    costs more than the work.  Results do not depend on the thread count either way."""
+    if n >= PARALLEL_THRESHOLD:
+        yield
+        return
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(threads)
 
 
 def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int:
     x, v = state.positions, state.velocities
     if model.contact_model == "pbd":
         return _pbd_substeps(x, v, n, workspace.previous, workspace.pre_velocities, workspace.deltas,
-                             workspace.counts, workspace.obstacle_lambda, workspace.start, workspace.index,
-                             workspace.pair_lambda, state.reference_positions, model.gravity, model.radius,
-                             model.restitution, model.friction, model.static_friction, model.box_min,
-                             model.box_max, model.capsules, model.emitter_center, model.emitter_radius,
+                             workspace.contacts, workspace.next_contacts, workspace.supports, workspace.depths,
+                             workspace.obstacle_lambda, workspace.neighbours,
+                             workspace.neighbour_counts, workspace.pair_lambda, state.reference_positions, model.gravity, model.radius,
+                             model.restitution, model.friction, model.static_friction, *obstacle_args(model),
                              h, model.iterations, first, model.substeps, half_skin, fresh)
     method = METHODS[model.integrator]
-    args = (workspace.start, workspace.index, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
+    args = (workspace.neighbours, workspace.neighbour_counts, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
             model.pair_damping, model.wall_damping, model.pair_tangential, model.wall_tangential,
-            model.friction, model.box_min, model.box_max, model.capsules, model.emitter_center,
-            model.emitter_radius)
+            model.friction, *obstacle_args(model))
     return _dem_substeps(method.kernel(n), dem_accelerations, args, x[:n], v[:n], coefficients(h, x.dtype),
                          state.work[:, :n], state.integrator_steps, state.reference_positions, h, first,
                          model.substeps, half_skin, fresh)
@@ -1094,6 +1236,5 @@ class Granular(Scene):
         touching = pairs(x, 2.0 * m.radius) if x.shape[0] > 1 else np.zeros((0, 2), dtype=np.int64)
         pair = 2.0 * m.radius - np.linalg.norm(x[touching[:, 0]] - x[touching[:, 1]], axis=1)
         obstacle = np.zeros((x.shape[0], N_OBSTACLES))
-        _obstacle_depths(x, x.shape[0], m.radius, m.box_min, m.box_max, m.capsules, m.emitter_center,
-                         m.emitter_radius, obstacle)
+        _obstacle_depths(x, x.shape[0], m.radius, *obstacle_args(m), obstacle)
         return pair, obstacle

@@ -1,0 +1,355 @@
+"""Granular scene: containment, restitution, friction, settling, angle of repose, momentum,
+DEM stability, determinism, checkpoints and parameter checks.
+
+Every geometric check below is computed here with NumPy from the thesis's geometry (typed in
+again, not read from the scene) and physim.grid.pairs, never by the scene's own measurements.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from physim import ConfigError, SimulationDiverged
+from physim.grid import pairs
+from physim.scenes import Granular
+
+DT = 1.0 / 60.0
+G = 9.81
+BOX_MIN = np.array([-2.0, 0.0, -2.0])
+BOX_MAX = np.array([2.0, 4.0, 2.0])
+CYLINDERS = [(np.array([-1.0, 1.2, 0.0]), np.array([1.0, 1.2, 0.0])),
+             (np.array([0.0, 2.2, -0.9]), np.array([0.0, 2.2, 0.9]))]
+CYLINDER_RADIUS = 0.2
+EMITTER = np.array([0.0, 3.5, 0.0])
+EMITTER_RADIUS = 0.15
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Run the physics on one thread: results do not depend on the thread count (the
+    determinism test checks that in subprocesses), and a busy machine slows parallel
+    launches by orders of magnitude."""
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(threads)
+
+
+def deepest_penetrations(x: np.ndarray, r: float) -> dict[str, float]:
+    """Deepest penetration (m, <= 0 if none) into the walls, cylinders, emitter and other particles."""
+    walls = np.maximum(BOX_MIN + r - x, x - (BOX_MAX - r)).max()
+    cylinders = -np.inf
+    for a, b in CYLINDERS:
+        t = np.clip((x - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        distance = np.linalg.norm(x - (a + t[:, None] * (b - a)), axis=1)
+        cylinders = max(cylinders, (CYLINDER_RADIUS + r - distance).max())
+    emitter = (EMITTER_RADIUS + r - np.linalg.norm(x - EMITTER, axis=1)).max()
+    touching = pairs(x, 2.0 * r)
+    particles = (2.0 * r - np.linalg.norm(x[touching[:, 0]] - x[touching[:, 1]], axis=1)).max() if len(touching) else 0.0
+    return {"walls": float(walls), "cylinders": float(cylinders), "emitter": float(emitter),
+            "particles": float(particles)}
+
+
+def assert_pour_contained(n_particles: int, seconds: float) -> None:
+    """Pour ``n_particles`` for ``seconds``: after every step no particle is outside the box and
+    none penetrates a wall, cylinder, the emitter or another particle by more than 2% of r."""
+    scene = Granular(n_particles=n_particles)
+    r = scene.model.radius
+    worst = dict.fromkeys(("walls", "cylinders", "emitter", "particles"), -np.inf)
+    for _ in range(int(seconds / DT)):
+        scene.step(DT)
+        x = scene.positions
+        assert np.all((x > BOX_MIN) & (x < BOX_MAX)), "a particle left the box"
+        for name, depth in deepest_penetrations(x, r).items():
+            worst[name] = max(worst[name], depth)
+    assert scene.positions.shape[0] == n_particles, "the emitter released every particle"
+    for name, depth in worst.items():
+        assert depth <= 0.02 * r, f"{name} penetrated by {depth / r:.2%} of the radius"
+
+
+def test_pouring_600_particles_stays_contained():
+    # CI size: the stream lands on both cylinders and builds a pile on the floor in 6 s.
+    assert_pour_contained(600, 6.0)
+
+
+@pytest.mark.slow
+def test_pouring_2000_particles_for_20_seconds_stays_contained():
+    assert_pour_contained(2000, 20.0)
+
+
+def drop_rebound(model: str, restitution: float, **options) -> float:
+    """Height (m) the lowest point of a particle dropped from 1 m above the floor bounces back to."""
+    scene = Granular(n_particles=1, model=model, restitution=restitution, friction=0.0, emitter_rate=0.0,
+                     **options)
+    r = scene.model.radius
+    scene.place([[0.5, r + 1.0, 1.0]])
+    apex, bounced = 0.0, False
+    for _ in range(int(1.5 / DT)):
+        scene.step(DT)
+        bounced = bounced or scene.velocities[0, 1] > 0.0
+        if bounced:
+            apex = max(apex, scene.positions[0, 1] - r)
+            if scene.velocities[0, 1] < 0.0:
+                break
+    return apex
+
+
+@pytest.mark.parametrize("restitution", [0.5, 0.9])
+@pytest.mark.parametrize("model, options", [
+    ("pbd", {}),
+    # A stiff spring (contact time 0.36 ms) so gravity does not act noticeably during the
+    # contact, resolved by ~65 substeps: the test is of the force law, not of its resolution.
+    ("dem", {"integrator": "ab2", "stiffness": 1e8, "substeps": 3000}),
+])
+def test_rebound_height_is_restitution_squared(model, options, restitution):
+    apex = drop_rebound(model, restitution, **options)
+    assert apex == pytest.approx(restitution ** 2 * 1.0, rel=0.02)
+
+
+@pytest.mark.parametrize("model", ["pbd", "dem"])
+def test_sliding_particle_stops_after_v2_over_2_mu_g(model):
+    mu, speed = 0.3, 2.0
+    scene = Granular(n_particles=1, model=model, friction=mu, restitution=0.0, emitter_rate=0.0)
+    r = scene.model.radius
+    start = np.array([-1.0, r, 1.0])
+    scene.place([start], [[speed, 0.0, 0.0]])
+    for _ in range(int(1.0 / DT)):  # the stop takes v / (mu g) = 0.68 s
+        scene.step(DT)
+    distance = scene.positions[0, 0] - start[0]
+    assert abs(scene.velocities[0, 0]) < 1e-3
+    assert distance == pytest.approx(speed ** 2 / (2.0 * mu * G), rel=0.03)
+
+
+def settle(n_particles: int, friction: float, settle_seconds: float, stay_seconds: float):
+    """A prefilled block after ``settle_seconds``, and the kinetic energy per particle (J) of
+    every step of the following ``stay_seconds``."""
+    scene = Granular(n_particles=n_particles, prefill=True, friction=friction)
+    for _ in range(int(settle_seconds / DT)):
+        scene.step(DT)
+    energies = []
+    for _ in range(int(stay_seconds / DT)):
+        scene.step(DT)
+        energies.append(scene.energy()["kinetic"] / n_particles)
+    return scene, np.array(energies)
+
+
+def assert_at_rest(scene, energies) -> None:
+    assert energies.max() < 1e-4, f"kinetic energy per particle reached {energies.max():.3g} J"
+    before = scene.positions.copy()
+    for _ in range(30):
+        scene.step(DT)
+    creep = np.percentile(np.linalg.norm(scene.positions - before, axis=1), 99)
+    assert creep < 0.01 * scene.model.radius, f"1% of the particles crept more than {creep:.3g} m in 0.5 s"
+
+
+def test_prefilled_block_of_800_comes_to_rest_and_stays():
+    # CI size of the 4000-particle test below (same fact, a lower block).
+    assert_at_rest(*settle(800, 0.1, 4.0, 1.0))
+
+
+@pytest.mark.slow
+def test_prefilled_block_of_4000_comes_to_rest_and_stays():
+    assert_at_rest(*settle(4000, 0.1, 5.0, 1.0))
+
+
+def angle_of_repose_degrees(x: np.ndarray) -> float:
+    """Slope of the pile's surface: the top heights in rings around the centre, fitted linearly
+    where the surface falls from 80% to 20% of its height."""
+    distance = np.hypot(x[:, 0], x[:, 2])
+    edges = np.arange(0.0, distance.max() + 0.1, 0.1)
+    ring = np.digitize(distance, edges)
+    centres, heights = [], []
+    for k in np.unique(ring):
+        inside = ring == k
+        if inside.sum() >= 5:
+            centres.append(distance[inside].mean())
+            heights.append(np.percentile(x[inside, 1], 95))
+    centres, heights = np.array(centres), np.array(heights)
+    top, bottom = heights.max(), heights.min()
+    flank = (heights < bottom + 0.8 * (top - bottom)) & (heights > bottom + 0.2 * (top - bottom))
+    slope = np.polyfit(centres[flank], heights[flank], 1)[0]
+    return math.degrees(math.atan(-slope))
+
+
+@pytest.mark.slow
+def test_angle_of_repose_rises_with_friction():
+    steep = angle_of_repose_degrees(settle(4000, 0.5, 4.0, 0.0)[0].positions)
+    shallow = angle_of_repose_degrees(settle(4000, 0.1, 4.0, 0.0)[0].positions)
+    assert steep > shallow + 5.0, f"mu=0.5: {steep:.1f} deg, mu=0.1: {shallow:.1f} deg"
+
+
+def test_dem_clouds_colliding_without_gravity_keep_momentum():
+    rng = np.random.default_rng(3)
+    scene = Granular(n_particles=128, model="dem", gravity=(0.0, 0.0, 0.0), emitter_rate=0.0,
+                     restitution=0.5, friction=0.4)
+    r = scene.model.radius
+    lattice = np.array([[a, b, c] for a in range(4) for b in range(4) for c in range(4)], dtype=float) * 2.2 * r
+    left = lattice + np.array([0.3, 3.0, 1.0]) + rng.uniform(-0.1 * r, 0.1 * r, lattice.shape)
+    right = lattice + np.array([1.0, 3.0, 1.05]) + rng.uniform(-0.1 * r, 0.1 * r, lattice.shape)
+    velocities = np.concatenate([np.tile([1.5, 0.2, 0.0], (64, 1)), np.tile([-1.0, 0.0, 0.1], (64, 1))])
+    scene.place(np.concatenate([left, right]), velocities)
+    initial = scene.velocities.sum(axis=0) * scene.model.mass
+    collided = False
+    for _ in range(30):
+        scene.step(DT)
+        collided = collided or len(pairs(scene.positions, 2.0 * r)) > 0
+    x = scene.positions
+    assert collided
+    assert np.all((x > BOX_MIN + r) & (x < BOX_MAX - r)), "a particle reached a wall"
+    assert deepest_penetrations(x, r)["cylinders"] < 0 and deepest_penetrations(x, r)["emitter"] < 0
+    final = scene.velocities.sum(axis=0) * scene.model.mass
+    assert np.linalg.norm(final - initial) <= 1e-9 * np.linalg.norm(initial)
+
+
+def test_dem_substep_above_critical_time_step_is_refused():
+    scene = Granular(n_particles=50, model="dem", integrator="euler", prefill=True, substeps=4)
+    assert DT / 4 > scene.critical_dt == pytest.approx(math.pi * math.sqrt(scene.model.mass / 1e6))
+    before = scene.state_digest()
+    with pytest.raises(ConfigError, match="dt_crit"):
+        scene.step(DT)
+    assert scene.state_digest() == before
+
+
+def test_dem_explicit_euler_below_critical_time_step_explodes_detectably():
+    scene = Granular(n_particles=200, model="dem", integrator="euler", prefill=True, restitution=0.9)
+    substeps = math.ceil(DT / scene.critical_dt)  # just below dt_crit: still unstable for Euler
+    scene = Granular(n_particles=200, model="dem", integrator="euler", prefill=True, restitution=0.9,
+                     substeps=substeps)
+    with pytest.raises(SimulationDiverged):
+        for _ in range(600):
+            scene.step(DT)
+    assert np.all(np.isfinite(scene.state.positions)), "the last good state stays readable"
+
+
+DETERMINISM_SCRIPT = textwrap.dedent("""
+    import json
+    from physim.scenes import granular
+    granular.PARALLEL_THRESHOLD = 0       # run the parallel kernels at every size
+    digests = {}
+    scene = granular.Granular(n_particles=300, emitter_rate=100.0, substeps=1, iterations=1)
+    for _ in range(600):
+        scene.step(1 / 60)
+    digests["pbd"] = scene.state_digest()
+    scene = granular.Granular(n_particles=100, model="dem", prefill=True, substeps=2, stiffness=5e3)
+    for _ in range(600):
+        scene.step(1 / 60)
+    digests["dem"] = scene.state_digest()
+    print(json.dumps(digests))
+""")
+
+
+def test_same_seed_gives_bitwise_same_state_for_one_and_two_threads():
+    results = []
+    for threads in ("1", "2"):
+        env = {**os.environ, "NUMBA_NUM_THREADS": threads}
+        output = subprocess.run([sys.executable, "-c", DETERMINISM_SCRIPT], env=env, check=True,
+                                capture_output=True, text=True).stdout
+        results.append(json.loads(output.strip().splitlines()[-1]))
+    assert results[0] == results[1]
+
+
+@pytest.mark.parametrize("options", [{"model": "pbd"}, {"model": "dem", "integrator": "ab2", "substeps": 20,
+                                                         "stiffness": 2e5}])
+def test_save_load_step_is_bitwise_continuous(tmp_path, options):
+    scene = Granular(n_particles=300, emitter_rate=400.0, **options)
+    for _ in range(40):
+        scene.step(DT)
+    scene.emitter_rate = 120.0
+    path = tmp_path / "granular.npz"
+    scene.save(path)
+    for _ in range(40):
+        scene.step(DT)
+    loaded = Granular.load(path)
+    assert loaded.emitter_rate == 120.0
+    for _ in range(40):
+        loaded.step(DT)
+    assert loaded.state_digest() == scene.state_digest()
+    assert loaded.steps == scene.steps and loaded.time == scene.time
+
+
+def test_emitter_rate_change_takes_effect_next_step():
+    scene = Granular(n_particles=500, emitter_rate=60.0)
+    for _ in range(60):
+        scene.step(DT)
+    emitted = scene.positions.shape[0]
+    assert emitted == pytest.approx(60, abs=2)
+    scene.emitter_rate = 0.0
+    for _ in range(30):
+        scene.step(DT)
+    assert scene.positions.shape[0] == emitted
+    scene.emitter_rate = 120.0
+    for _ in range(60):
+        scene.step(DT)
+    assert scene.positions.shape[0] - emitted == pytest.approx(120, abs=2)
+
+
+def test_prefill_is_a_jittered_block_without_overlaps():
+    scene = Granular(n_particles=4000, prefill=True)
+    x, r = scene.positions, scene.model.radius
+    assert x.shape == (4000, 3)
+    depths = deepest_penetrations(x, r)
+    assert depths["walls"] < 0 and depths["cylinders"] < 0 and depths["emitter"] < 0
+    assert len(pairs(x, 2.0 * r)) == 0
+    assert np.ptp(x[:, 0]) < 0.8 * (BOX_MAX - BOX_MIN)[0], "a block, not the whole floor"
+
+
+def test_draw_lists_box_cylinders_emitter_and_particles_coloured_by_speed():
+    scene = Granular(n_particles=100, emitter_rate=600.0)
+    for _ in range(20):
+        scene.step(DT)
+    drawing = scene.draw()
+    particles = drawing.spheres[0]
+    assert particles.centers.shape == (scene.positions.shape[0], 3)
+    assert particles.colors.shape == particles.centers.shape
+    assert np.all((particles.colors >= 0) & (particles.colors <= 1))
+    speeds = np.linalg.norm(scene.velocities, axis=1)
+    fastest, slowest = np.argmax(speeds), np.argmin(speeds)
+    assert particles.colors[fastest, 0] > particles.colors[slowest, 0]  # redder when faster
+    assert drawing.capsules[0].p0.shape == (2, 3) and np.allclose(drawing.capsules[0].radii, 0.2)
+    assert np.allclose(drawing.spheres[1].centers, [EMITTER]) and drawing.boxes[0].wire
+    assert np.allclose(drawing.boxes[0].min, [BOX_MIN]) and np.allclose(drawing.boxes[0].max, [BOX_MAX])
+
+
+def test_energy_is_kinetic_plus_potential():
+    scene = Granular(n_particles=1, emitter_rate=0.0, friction=0.0)
+    r = scene.model.radius
+    scene.place([[0.0, r + 0.5, 1.0]], [[1.0, 0.0, 0.0]])
+    energy = scene.energy()
+    mass = scene.model.mass
+    assert energy["kinetic"] == pytest.approx(0.5 * mass)
+    assert energy["potential"] == pytest.approx(mass * G * 0.5)
+    assert energy["total"] == pytest.approx(energy["kinetic"] + energy["potential"])
+
+
+@pytest.mark.parametrize("name, value", [
+    ("n_particles", 0), ("n_particles", 2.5), ("radius", -0.05), ("radius", float("nan")),
+    ("density", 0.0), ("emitter_rate", -1.0), ("emitter_speed", -1.0), ("restitution", 1.5),
+    ("friction", -0.1), ("static_friction", -1.0), ("model", "sph"), ("integrator", "leapfrog"),
+    ("substeps", 0), ("iterations", 0), ("stiffness", 0.0), ("gravity", (0.0, 1.0)), ("prefill", "yes"),
+    ("seed", -1),
+])
+def test_bad_parameters_raise_config_error_naming_them(name, value):
+    with pytest.raises(ConfigError, match=name):
+        Granular(**{name: value})
+
+
+def test_prefill_that_does_not_fit_and_bad_placements_raise_config_error():
+    with pytest.raises(ConfigError, match="n_particles"):
+        Granular(n_particles=200_000, prefill=True)
+    scene = Granular(n_particles=2)
+    with pytest.raises(ConfigError, match="positions"):
+        scene.place([[0.0, 5.0, 0.0]])
+    with pytest.raises(ConfigError, match="positions"):
+        scene.place(np.zeros((3, 3)) + 1.0)
+    with pytest.raises(ConfigError, match="emitter_rate"):
+        scene.emitter_rate = -5.0
