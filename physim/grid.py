@@ -94,6 +94,8 @@ HASHED_NEIGHBOUR_CELLS = 27
 #: Relative margin of the cell size over the search radius in ``pairs``/``query``: larger than
 #: the rounding error of a cell coordinate below ``MAX_CELL_COORDINATE`` (about 4e-4 cells).
 CELL_MARGIN = 1e-3
+#: Fixed chunks of the parallel counting sort (the result does not depend on it or on threads).
+SORT_CHUNKS = 2
 #: Largest cell coordinate (cells from the origin) a grid accepts, 2^40.
 MAX_CELL_COORDINATE = float(2**40)
 
@@ -236,26 +238,44 @@ def _hashed_cells(positions, origin, inv_cell, table_mask, limit, cell_of, keys)
     return bad
 
 
-@numba.njit(cache=True)
-def _counting_sort(cell_of, cell_start, sorted_ids):
-    """Fill ``cell_start`` (C+1,) and ``sorted_ids`` (N,) from ``cell_of`` (stable)."""
+@numba.njit(parallel=True, cache=True)
+def _counting_sort(cell_of, positions, keys, cell_start, chunk_start, sorted_ids, sorted_positions,
+                   sorted_keys):
+    """Stable counting sort by ``cell_of``: fill ``cell_start`` (C+1,), ``sorted_ids`` (N,) and
+    the gathered ``sorted_positions`` (N, 3) and ``sorted_keys`` (N,) (skipped when empty).
+
+    The ids are cut into ``chunk_start.shape[0]`` fixed chunks; each chunk counts its cells in its
+    own row of ``chunk_start`` (K, C) and scatters to its own slots, in parallel.  Chunk k's part
+    of a cell comes after chunk k-1's, so the result is the serial stable sort for any thread count.
+    """
+    n = cell_of.shape[0]
     n_cells = cell_start.shape[0] - 1
-    cell_start[:] = 0
-    for i in range(cell_of.shape[0]):
-        cell_start[cell_of[i]] += 1
+    chunks = chunk_start.shape[0]
+    for k in prange(chunks):
+        row = chunk_start[k]
+        row[:] = 0
+        for i in range(k * n // chunks, (k + 1) * n // chunks):
+            row[cell_of[i]] += 1
     total = 0
-    for c in range(n_cells):  # exclusive prefix sum: cell_start[c] = first slot of cell c
-        count = cell_start[c]
+    for c in range(n_cells):  # exclusive prefix sum over (cell, chunk)
         cell_start[c] = total
-        total += count
+        for k in range(chunks):
+            count = chunk_start[k, c]
+            chunk_start[k, c] = total
+            total += count
     cell_start[n_cells] = total
-    for i in range(cell_of.shape[0]):  # ascending i keeps ids sorted inside each cell
-        slot = cell_start[cell_of[i]]
-        sorted_ids[slot] = i
-        cell_start[cell_of[i]] = slot + 1
-    for c in range(n_cells, 0, -1):  # cell_start[c] now holds the end of c: shift back by one
-        cell_start[c] = cell_start[c - 1]
-    cell_start[0] = 0
+    gather_keys = sorted_keys.shape[0] == n
+    for k in prange(chunks):
+        row = chunk_start[k]
+        for i in range(k * n // chunks, (k + 1) * n // chunks):  # ascending ids inside a cell
+            slot = row[cell_of[i]]
+            row[cell_of[i]] = slot + 1
+            sorted_ids[slot] = i
+            sorted_positions[slot, 0] = positions[i, 0]
+            sorted_positions[slot, 1] = positions[i, 1]
+            sorted_positions[slot, 2] = positions[i, 2]
+            if gather_keys:
+                sorted_keys[slot] = keys[i]
 
 
 @numba.njit(parallel=True, cache=True)
@@ -270,12 +290,6 @@ def inverse_permutation(order, out):
     """Fill ``out`` with the inverse of permutation ``order``: ``out[order[k]] = k``."""
     for k in prange(order.shape[0]):
         out[order[k]] = k
-
-
-@numba.njit(parallel=True, cache=True)
-def _gather_sorted_keys(keys, sorted_ids, sorted_keys):
-    for k in prange(sorted_ids.shape[0]):
-        sorted_keys[k] = keys[sorted_ids[k]]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -318,6 +332,9 @@ class UniformGrid:
         Slots of cell (or bucket) ``c`` are ``cell_start[c]:cell_start[c+1]``.
     sorted_ids : ndarray (N,) int64
         Particle ids in cell order: also the reorder-by-cell permutation.
+    sorted_positions : ndarray (N, 3) float64
+        Positions in slot order as of the last build (m): neighbour loops that read positions
+        only at build time stream through this instead of jumping around ``positions``.
     sorted_keys : ndarray (N,) int64
         Cell key of each slot (hashed grids; empty for dense ones).
     cell_of : ndarray (N,) int64
@@ -341,29 +358,30 @@ class UniformGrid:
             for axis, value in zip("xyz", values):
                 _validate.integer(f"dims[{axis}]", value, low=1, high=int(MAX_CELL_COORDINATE))
             self.dims = np.array(values, dtype=np.int64)
-            n_cells = values[0] * values[1] * values[2]
-            _check_memory("dims", n_cells + 1, f"{values[0]} x {values[1]} x {values[2]} cells")
+            self._set_table(values[0] * values[1] * values[2], "dims",
+                            f"{values[0]} x {values[1]} x {values[2]} cells")
             self.table_mask = -1
-            self.cell_start = np.zeros(n_cells + 1, dtype=np.int64)
             self._fixed_table = True
         else:
             self.dims = np.zeros(3, dtype=np.int64)
             if table_size is not None:
                 table_size = _validate.integer("table_size", table_size, low=1)
-                _check_memory("table_size", _power_of_two_at_least(table_size) + 1, f"{table_size} buckets")
-                self._set_table(_power_of_two_at_least(table_size))
+                self._set_table(_power_of_two_at_least(table_size), "table_size", f"{table_size} buckets")
             else:
-                self._set_table(1)
+                self._set_table(1, "table_size", "1 bucket")
             self._fixed_table = table_size is not None
         self.sorted_ids = np.zeros(0, dtype=np.int64)
+        self.sorted_positions = np.zeros((0, 3))
         self.sorted_keys = np.zeros(0, dtype=np.int64)
         self.cell_of = np.zeros(0, dtype=np.int64)
         self._keys = np.zeros(0, dtype=np.int64)
         self.n_particles = 0
 
-    def _set_table(self, size: int) -> None:
+    def _set_table(self, size: int, name: str, detail: str) -> None:
+        _check_memory(name, (SORT_CHUNKS + 1) * size + 1, detail)
         self.table_mask = size - 1
         self.cell_start = np.zeros(size + 1, dtype=np.int64)
+        self._chunk_start = np.zeros((SORT_CHUNKS, size), dtype=np.int64)
 
     @property
     def arrays(self) -> tuple:
@@ -381,14 +399,14 @@ class UniformGrid:
             return
         self.n_particles = n
         self.sorted_ids = np.zeros(n, dtype=np.int64)
+        self.sorted_positions = np.zeros((n, 3))
         self.cell_of = np.zeros(n, dtype=np.int64)
         if not self.dense:
             self.sorted_keys = np.zeros(n, dtype=np.int64)
             self._keys = np.zeros(n, dtype=np.int64)
             if not self._fixed_table:
                 size = _power_of_two_at_least(max(2 * n, 1))
-                _check_memory("positions", size + 1, f"a hash table of {size} buckets for {n} particles")
-                self._set_table(size)
+                self._set_table(size, "positions", f"a hash table of {size} buckets for {n} particles")
 
     def build(self, positions: np.ndarray) -> "UniformGrid":
         """Sort the particles by cell (no allocation when N is unchanged).
@@ -416,9 +434,8 @@ class UniformGrid:
                                 self.cell_of, self._keys)
         if bad:
             _raise_bad_positions(positions, self.origin, self.inv_cell)
-        _counting_sort(self.cell_of, self.cell_start, self.sorted_ids)
-        if not self.dense:
-            _gather_sorted_keys(self._keys, self.sorted_ids, self.sorted_keys)
+        _counting_sort(self.cell_of, positions, self._keys, self.cell_start, self._chunk_start,
+                       self.sorted_ids, self.sorted_positions, self.sorted_keys)
         return self
 
     def inverse_order(self, out: np.ndarray | None = None) -> np.ndarray:
@@ -445,60 +462,151 @@ def _raise_bad_positions(positions: np.ndarray, origin: np.ndarray, inv_cell: fl
 # pairs() and query()
 # ----------------------------------------------------------------------------------------------
 
+#: Partners the first scan of ``pairs`` keeps per slot (slots with more are scanned again).
+PAIR_BUFFER = 4
+
+
 @numba.njit(cache=True, inline="always")
-def _emit(a, b, slot_offset, found, write, rows):
-    if write:
-        rows[slot_offset + found, 0] = min(a, b)
-        rows[slot_offset + found, 1] = max(a, b)
+def _row_partners(x, y, z, start, end, sorted_positions, radius2, sorted_ids, out, offset, capacity, found):
+    """Append the ids of slots ``[start, end)`` closer than the radius; returns the new count."""
+    for t in range(start, end):
+        dx = sorted_positions[t, 0] - x
+        dy = sorted_positions[t, 1] - y
+        dz = sorted_positions[t, 2] - z
+        if dx * dx + dy * dy + dz * dz < radius2:
+            if found < capacity:
+                out[offset + found] = sorted_ids[t]
+            found += 1
+    return found
+
+
+@numba.njit(cache=True, inline="always")
+def _slot_partners(s, sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                   sorted_ids, sorted_keys, out, offset, capacity):
+    """Ids of the partners of slot ``s`` on the half stencil; the first ``capacity`` are written
+    to ``out[offset:]``; returns how many there are.
+
+    The pair of slots (s, t) is tested from the lower slot when both share a cell, and otherwise
+    from the cell whose offset to the other is lexicographically positive: exactly once.
+    """
+    x, y, z = sorted_positions[s, 0], sorted_positions[s, 1], sorted_positions[s, 2]
+    found = 0
+    if dense:
+        cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
+        for row in range(4, DENSE_NEIGHBOUR_ROWS):  # row 4 is (0, 0), rows 5..8 the forward ones
+            start, end = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
+            found = _row_partners(x, y, z, s + 1 if row == 4 else start, end, sorted_positions, radius2,
+                                  sorted_ids, out, offset, capacity, found)
+    else:
+        cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+        for neighbour in range(13, HASHED_NEIGHBOUR_CELLS):  # own cell, then the 13 forward cells
+            start, end, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
+            for t in range(s + 1 if neighbour == 13 else start, end):
+                if sorted_keys[t] != key:
+                    continue
+                dx = sorted_positions[t, 0] - x
+                dy = sorted_positions[t, 1] - y
+                dz = sorted_positions[t, 2] - z
+                if dx * dx + dy * dy + dz * dz < radius2:
+                    if found < capacity:
+                        out[offset + found] = sorted_ids[t]
+                    found += 1
+    return found
 
 
 @numba.njit(parallel=True, cache=True)
-def _scan_pairs(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
-                sorted_ids, sorted_keys, write, slot_counts, slot_offsets, rows):
-    """Half-stencil scan in cell order: count (``write`` False) or write the pairs of every slot.
-
-    A pair (s, t) of slots is tested from the lower slot when both share a cell and from the
-    cell whose offset to the other is lexicographically positive otherwise, so exactly once.
-    """
+def _scan_pairs_hashed(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                       sorted_ids, sorted_keys, counts, buffer):
+    """Count every slot's partners; keep up to ``PAIR_BUFFER`` of them in ``buffer`` (N * PAIR_BUFFER,)."""
+    capacity = buffer.shape[0] // max(sorted_positions.shape[0], 1)
     for s in prange(sorted_positions.shape[0]):
-        x, y, z = sorted_positions[s, 0], sorted_positions[s, 1], sorted_positions[s, 2]
-        a = sorted_ids[s]
-        offset = slot_offsets[s] if write else 0
-        found = 0
-        if dense:
-            cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
-            for row in range(4, DENSE_NEIGHBOUR_ROWS):  # rows 4..8: (0,0) then forward rows
-                start, end = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
-                if row == 4:
-                    start = s + 1  # own row: later slots of this cell and the cz+1 cell
-                for t in range(start, end):
-                    dx = sorted_positions[t, 0] - x
-                    dy = sorted_positions[t, 1] - y
-                    dz = sorted_positions[t, 2] - z
-                    if dx * dx + dy * dy + dz * dz < radius2:
-                        _emit(a, sorted_ids[t], offset, found, write, rows)
-                        found += 1
+        counts[s] = _slot_partners(s, sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask,
+                                   cell_start, sorted_ids, sorted_keys, buffer, s * capacity, capacity)
+
+
+@numba.njit(parallel=True, cache=True)
+def _scan_pairs_dense(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                      sorted_ids, sorted_keys, counts, buffer):
+    """The dense version of ``_scan_pairs_hashed``, cell by cell: the five half-stencil rows
+    ((0,0) from the next slot on, (0,+1), (+1,-1), (+1,0), (+1,+1)) are looked up once per cell,
+    not once per particle, and x slabs run in parallel."""
+    capacity = buffer.shape[0] // max(sorted_positions.shape[0], 1)
+    d0, d1, d2 = dims[0], dims[1], dims[2]
+    for cx in prange(d0):
+        for cy in range(d1):
+            base = (cx * d1 + cy) * d2  # first cell of row (cx, cy)
+            ahead = base + d1 * d2  # first cell of row (cx + 1, cy)
+            for cz in range(d2):
+                first, last = cell_start[base + cz], cell_start[base + cz + 1]
+                if first == last:
+                    continue
+                low, high = max(cz - 1, 0), min(cz + 1, d2 - 1) + 1
+                own_end = cell_start[base + high]
+                a0 = a1 = b0 = b1 = c0 = c1 = e0 = e1 = 0
+                if cy + 1 < d1:
+                    a0, a1 = cell_start[base + d2 + low], cell_start[base + d2 + high]
+                if cx + 1 < d0:
+                    if cy > 0:
+                        b0, b1 = cell_start[ahead - d2 + low], cell_start[ahead - d2 + high]
+                    c0, c1 = cell_start[ahead + low], cell_start[ahead + high]
+                    if cy + 1 < d1:
+                        e0, e1 = cell_start[ahead + d2 + low], cell_start[ahead + d2 + high]
+                for s in range(first, last):
+                    x, y, z = sorted_positions[s, 0], sorted_positions[s, 1], sorted_positions[s, 2]
+                    offset = s * capacity
+                    found = _row_partners(x, y, z, s + 1, own_end, sorted_positions, radius2, sorted_ids,
+                                          buffer, offset, capacity, 0)
+                    found = _row_partners(x, y, z, a0, a1, sorted_positions, radius2, sorted_ids, buffer, offset,
+                                          capacity, found)
+                    found = _row_partners(x, y, z, b0, b1, sorted_positions, radius2, sorted_ids, buffer, offset,
+                                          capacity, found)
+                    found = _row_partners(x, y, z, c0, c1, sorted_positions, radius2, sorted_ids, buffer, offset,
+                                          capacity, found)
+                    counts[s] = _row_partners(x, y, z, e0, e1, sorted_positions, radius2, sorted_ids, buffer,
+                                              offset, capacity, found)
+
+
+@numba.njit(parallel=True, cache=True)
+def _bounds(positions, chunk_bounds):
+    """Per-axis min and max of ``positions`` (N >= 1) in float64 and how many rows are not finite.
+
+    ``chunk_bounds`` (K, 6) holds each fixed chunk's (min, max); min/max are exact, so the result is
+    the same for any thread count.
+    """
+    n, chunks = positions.shape[0], chunk_bounds.shape[0]
+    bad = 0
+    for k in prange(chunks):
+        lx = ly = lz = math.inf
+        hx = hy = hz = -math.inf
+        for i in range(k * n // chunks, (k + 1) * n // chunks):
+            x, y, z = float(positions[i, 0]), float(positions[i, 1]), float(positions[i, 2])
+            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+                bad += 1
+                continue
+            lx, ly, lz = min(lx, x), min(ly, y), min(lz, z)
+            hx, hy, hz = max(hx, x), max(hy, y), max(hz, z)
+        chunk_bounds[k, 0], chunk_bounds[k, 1], chunk_bounds[k, 2] = lx, ly, lz
+        chunk_bounds[k, 3], chunk_bounds[k, 4], chunk_bounds[k, 5] = hx, hy, hz
+    return bad
+
+
+@numba.njit(parallel=True, cache=True)
+def _gather_partners(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                     sorted_ids, sorted_keys, counts, buffer, offsets, partners):
+    """Lay all partners out in slot order: copy the buffered ones, scan crowded slots again."""
+    capacity = buffer.shape[0] // max(sorted_positions.shape[0], 1)
+    for s in prange(sorted_positions.shape[0]):
+        if counts[s] <= capacity:
+            for m in range(counts[s]):
+                partners[offsets[s] + m] = buffer[s * capacity + m]
         else:
-            cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
-            for neighbour in range(13, HASHED_NEIGHBOUR_CELLS):  # own cell, then 13 forward cells
-                start, end, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
-                if neighbour == 13:
-                    start = s + 1
-                for t in range(start, end):
-                    if sorted_keys[t] != key:
-                        continue
-                    dx = sorted_positions[t, 0] - x
-                    dy = sorted_positions[t, 1] - y
-                    dz = sorted_positions[t, 2] - z
-                    if dx * dx + dy * dy + dz * dz < radius2:
-                        _emit(a, sorted_ids[t], offset, found, write, rows)
-                        found += 1
-        if not write:
-            slot_counts[s] = found
+            _slot_partners(s, sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                           sorted_ids, sorted_keys, partners, offsets[s], counts[s])
 
 
 @numba.njit(cache=True)
 def _exclusive_prefix_sum(counts, offsets):
+    """``offsets[k] = sum(counts[:k])``; returns the total."""
     total = 0
     for k in range(counts.shape[0]):
         offsets[k] = total
@@ -506,25 +614,48 @@ def _exclusive_prefix_sum(counts, offsets):
     return total
 
 
-@numba.njit(cache=True)
-def _sort_rows_by_first(rows, n_particles, row_start, out):
-    """Stable counting sort of ``rows`` by column 0 into ``out``; ``row_start`` (N+1,)."""
+@numba.njit(parallel=True, cache=True)
+def _assemble_rows(sorted_ids, counts, partners, row_start, out):
+    """Counting-sort the pairs (min id, max id) by their first id into ``out`` (M, 2).
+
+    ``SORT_CHUNKS`` fixed ranges of first ids are sorted in parallel, each reading every pair and
+    keeping its own: no two chunks write the same counter or row.
+    """
+    n = sorted_ids.shape[0]
     row_start[:] = 0
-    for m in range(rows.shape[0]):
-        row_start[rows[m, 0] + 1] += 1
-    for i in range(n_particles):
+    for k in prange(SORT_CHUNKS):
+        low, high = k * n // SORT_CHUNKS, (k + 1) * n // SORT_CHUNKS
+        pair = 0
+        for s in range(n):
+            a = sorted_ids[s]
+            for _ in range(counts[s]):
+                first = min(a, partners[pair])
+                pair += 1
+                if low <= first < high:
+                    row_start[first + 1] += 1
+    for i in range(n):
         row_start[i + 1] += row_start[i]
-    cursor = row_start[:-1].copy()
-    for m in range(rows.shape[0]):
-        target = cursor[rows[m, 0]]
-        out[target, 0] = rows[m, 0]
-        out[target, 1] = rows[m, 1]
-        cursor[rows[m, 0]] = target + 1
+    for k in prange(SORT_CHUNKS):
+        low, high = k * n // SORT_CHUNKS, (k + 1) * n // SORT_CHUNKS
+        pair = 0
+        for s in range(n):  # row_start[first] runs ahead as rows land; shifted back below
+            a = sorted_ids[s]
+            for _ in range(counts[s]):
+                b = partners[pair]
+                pair += 1
+                first = min(a, b)
+                if low <= first < high:
+                    out[row_start[first], 0] = first
+                    out[row_start[first], 1] = max(a, b)
+                    row_start[first] += 1
+    for i in range(n, 0, -1):
+        row_start[i] = row_start[i - 1]
+    row_start[0] = 0
 
 
 @numba.njit(parallel=True, cache=True)
 def _sort_segments(out, row_start):
-    """Insertion-sort column 1 inside each first-index segment (segments are a few rows)."""
+    """Insertion-sort column 1 inside each first-id segment (segments hold a few rows)."""
     for i in prange(row_start.shape[0] - 1):
         for m in range(row_start[i] + 1, row_start[i + 1]):
             value = out[m, 1]
@@ -537,8 +668,10 @@ def _sort_segments(out, row_start):
 
 def _grid_for(positions: np.ndarray, cell_size: float) -> UniformGrid:
     """A grid over the bounding box of ``positions``: dense if its table is O(N), else hashed."""
-    low = positions.min(axis=0).astype(np.float64)
-    high = positions.max(axis=0).astype(np.float64)
+    chunk_bounds = np.empty((16, 6))
+    if _bounds(positions, chunk_bounds):
+        _validate.points("positions", positions)  # raises, naming the first bad row
+    low, high = chunk_bounds[:, :3].min(axis=0), chunk_bounds[:, 3:].max(axis=0)
     spans = (high - low) / cell_size
     if spans.max() >= MAX_CELL_COORDINATE:
         raise ConfigError(f"positions span {spans.max():.3g} cells of {cell_size:.3g} m, more than "
@@ -568,26 +701,27 @@ def pairs(positions, radius: float) -> np.ndarray:
         Each pair once as ``(i, j)`` with ``i < j``; rows sorted lexicographically.  The same
         array for any thread count.
     """
-    positions = _validate.points("positions", positions)
+    positions = np.asarray(positions)
+    if positions.dtype not in _validate.FLOAT_DTYPES or positions.ndim != 2 or positions.shape[1] != 3:
+        positions = _validate.points("positions", positions)  # converts or raises; finiteness below
+    positions = np.ascontiguousarray(positions)
     radius = _validate.positive("radius", radius)
     n = positions.shape[0]
     if n < 2:
+        _validate.points("positions", positions)  # a lone NaN is still an error
         return np.zeros((0, 2), dtype=np.int64)
     grid = _grid_for(positions, radius * (1.0 + CELL_MARGIN))
-    sorted_positions = np.empty((n, 3), dtype=np.float64)
-    permute(positions.astype(np.float64, copy=False), grid.sorted_ids, sorted_positions)
     counts = np.empty(n, dtype=np.int64)
+    buffer = np.empty(n * PAIR_BUFFER, dtype=np.int64)
+    scan = (grid.sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
+            grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys, counts, buffer)
+    (_scan_pairs_dense if grid.dense else _scan_pairs_hashed)(*scan)
     offsets = np.empty(n, dtype=np.int64)
-    unsorted = np.empty((0, 2), dtype=np.int64)
-    scan = (sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
-            grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys)
-    _scan_pairs(*scan, False, counts, offsets, unsorted)
-    total = _exclusive_prefix_sum(counts, offsets)
-    unsorted = np.empty((total, 2), dtype=np.int64)
-    _scan_pairs(*scan, True, counts, offsets, unsorted)
-    result = np.empty((total, 2), dtype=np.int64)
+    partners = np.empty(_exclusive_prefix_sum(counts, offsets), dtype=np.int64)
+    _gather_partners(*scan, offsets, partners)
+    result = np.empty((partners.shape[0], 2), dtype=np.int64)
     row_start = np.empty(n + 1, dtype=np.int64)
-    _sort_rows_by_first(unsorted, n, row_start, result)
+    _assemble_rows(grid.sorted_ids, counts, partners, row_start, result)
     _sort_segments(result, row_start)
     return result
 
