@@ -165,8 +165,8 @@ def test_draw_calls_do_not_depend_on_particle_count(ctx, monkeypatch):
         view.render(offscreen.framebuffer, SIZE)
         counts.append(len(calls))
         assert view.renderer.draw_calls == len(calls)
-    # spheres: shadow + main; wire box; ground; HUD quad
-    assert counts == [5, 5]
+    # ground, the sphere batch, the wire box, the HUD panel: whatever the particle count
+    assert counts == [4, 4]
 
 
 def test_interpolation_blends_by_alpha_and_keeps_new_rows():

@@ -152,7 +152,7 @@ class Viewer:
         self.current = snapshot(scene.draw())
         self.previous = self.current
         self.renderer.clear_batches()
-        self.renderer.set_ground(*self.current.bounds())
+        self.renderer.place_ground(self.current)
         self.stepper.reset()
         self.grab = None
         self.alpha = 0.0

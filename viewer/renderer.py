@@ -4,21 +4,23 @@ The thesis issued one draw call and one matrix upload per particle from Python; 
 is a single instanced call fed from a GPU buffer that is rewritten in place:
 
 =========  ==================================================================================
-spheres    ray-cast impostors: one camera-facing quad per sphere (instanced triangle strip);
-           the fragment shader intersects the view ray with the sphere and writes its depth
-capsules   one unit capsule mesh, instanced; the vertex shader places it from p0, p1, radius
+spheres    ray-cast impostors: one point sprite per sphere (or, when a sphere would exceed the
+           largest sprite, one instanced quad); the fragment shader intersects the view ray
+           with the sphere and writes its true depth
+capsules   a unit capsule mesh, instanced; the vertex shader places it from p0, p1, radius;
+           distance LOD per batch from the widest capsule on screen: a line (under 1.5 pixels),
+           a 6-sided mesh (under 12 pixels) or a 16-sided one
 boxes      a unit cube (solid, lit) or its twelve edges (wire), instanced by min/max corners
 meshes     one dynamic vertex buffer (positions + normals) per mesh, rewritten each frame
 =========  ==================================================================================
 
 Instance and vertex buffers only grow (to the next power of two) when a batch outgrows them, so
 a steady scene re-creates nothing per frame.  Depth reads through Blinn-Phong shading with a
-hemisphere ambient term and a soft ground shadow: before the main pass every sphere, capsule and
-mesh batch is projected along the light onto the ground plane into a small top-down texture
-(MAX blending, so overlapping shadows do not pile up into black), which the ground samples.
+hemisphere ambient term and a soft ground shadow (:mod:`viewer.shadow`, computed on the CPU so
+no primitive is drawn twice: on llvmpipe the frame cost is the primitive count).
 
-Frame = 1 shadow call per sphere/capsule/mesh batch + 1 ground call + 1 call per batch
-(+ the HUD's text quads).  :attr:`Renderer.draw_calls` counts them.
+Frame = 1 ground call + 1 call per batch (+ 1 per HUD text panel); :attr:`Renderer.draw_calls`
+counts them.
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ import numpy as np
 
 from physim.draw import DrawList
 
+from . import shadow
 from .camera import OrbitCamera
+from .shadow import GroundShadow
 
 SKY = (0.78, 0.84, 0.90)
 SPHERE_COLOR = (0.25, 0.50, 0.85)
@@ -40,17 +44,19 @@ BOX_COLOR = (0.35, 0.35, 0.38)
 MESH_COLOR = (0.80, 0.22, 0.18)
 #: Unit vector towards the sun (world space): high and to one side, so shadows fall short.
 LIGHT_DIRECTION = np.array([0.45, 0.85, 0.30]) / np.linalg.norm([0.45, 0.85, 0.30])
-SHADOW_TEXTURE_SIZE = 1024
 
 
-def load_program(ctx: moderngl.Context, name: str) -> moderngl.Program:
-    """Compile ``shaders/<name>.glsl`` (vertex and fragment sections, shared lighting prepended)."""
+def load_program(ctx: moderngl.Context, name: str, defines: str = "") -> moderngl.Program:
+    """Compile ``shaders/<name>.glsl`` (vertex and fragment sections, shared lighting prepended).
+
+    ``defines`` (e.g. ``"#define QUADS\n"``) selects a variant.
+    """
     shaders = resources.files("viewer") / "shaders"
     lighting = (shaders / "lighting.glsl").read_text()
     source = (shaders / f"{name}.glsl").read_text()
     return ctx.program(
-        vertex_shader=f"#version 330 core\n#define VERTEX\n{source}",
-        fragment_shader=f"#version 330 core\n#define FRAGMENT\n{lighting}\n{source}",
+        vertex_shader=f"#version 330 core\n#define VERTEX\n{defines}{source}",
+        fragment_shader=f"#version 330 core\n#define FRAGMENT\n{defines}{lighting}\n{source}",
     )
 
 
@@ -145,29 +151,41 @@ class Renderer:
         self.ctx = ctx
         self.draw_calls = 0
         self.programs = {name: load_program(ctx, name) for name in
-                         ("sphere", "sphere_shadow", "capsule", "mesh", "box", "ground", "overlay")}
+                         ("sphere", "capsule", "mesh", "box", "ground", "overlay")}
+        self.programs["sphere quads"] = load_program(ctx, "sphere", "#define QUADS\n")
+        self.max_sprite_pixels = float(ctx.info["GL_POINT_SIZE_RANGE"][1]) - 8.0
         self.quad = ctx.buffer(np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], dtype="f4"))
-        capsule_vertices, capsule_triangles = _capsule_mesh()
-        self.capsule_vertices = ctx.buffer(capsule_vertices)
-        self.capsule_indices = ctx.buffer(capsule_triangles)
+        self.capsule_meshes = {"line": (ctx.buffer(np.array([[0, 0, 0, 0], [0, 0, 0, 1]], dtype="f4")), None)}
+        for detail, (segments, rings) in (("coarse", (6, 1)), ("fine", (16, 4))):
+            vertices, triangles = _capsule_mesh(segments, rings)
+            self.capsule_meshes[detail] = (ctx.buffer(vertices), ctx.buffer(triangles))
         solid, wire = _cube()
         self.cube_solid, self.cube_wire = ctx.buffer(solid), ctx.buffer(wire)
         self.ground_vao = ctx.vertex_array(self.programs["ground"], [(self.quad, "2f", "corner")])
         self.overlay_vao = ctx.vertex_array(self.programs["overlay"], [(self.quad, "2f", "corner")])
-        self.shadow_texture = ctx.texture((SHADOW_TEXTURE_SIZE, SHADOW_TEXTURE_SIZE), 1, dtype="f1")
+        self.shadow = GroundShadow(LIGHT_DIRECTION)
+        self.shadow_texture = ctx.texture((shadow.RESOLUTION, shadow.RESOLUTION), 1, dtype="f4")
         self.shadow_texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
         self.shadow_texture.repeat_x = self.shadow_texture.repeat_y = False
-        self.shadow_framebuffer = ctx.framebuffer(color_attachments=[self.shadow_texture])
         self._batches: dict[tuple[str, int], dict] = {}
-        self.set_ground(np.array([-2.0, 0.0, -2.0]), np.array([2.0, 2.0, 2.0]))
+        self.place_ground(DrawList())
 
     # --- scene-level settings ---------------------------------------------------------------
-    def set_ground(self, low: np.ndarray, high: np.ndarray) -> None:
-        """Place the ground under the box [low, high] (at y = min(0, low_y)), sized to the scene."""
+    def place_ground(self, drawlist: DrawList) -> None:
+        """Put the ground plane under the scene, sized to it.
+
+        physim's scenes stand on y = 0, so the plane lies there unless something (not counting
+        boxes, which may be the scene's own floor slab) reaches more than 1 cm below; it is
+        lifted 1 mm so that it, with its shadows, covers a scene's own floor at the same height.
+        """
+        low, high = drawlist.bounds()
+        content_low, _ = DrawList(spheres=drawlist.spheres, capsules=drawlist.capsules,
+                                  meshes=drawlist.meshes).bounds()
         center = 0.5 * (low + high)
         half = float(max(high[0] - low[0], high[2] - low[2], high[1] - low[1])) + 1.0
-        self.ground_y = float(min(0.0, low[1]))
+        self.ground_y = (0.0 if content_low[1] > -0.01 else float(content_low[1])) + 1e-3
         self.ground = (float(center[0] - half), float(center[2] - half), 1.0 / (2 * half), 1.0 / (2 * half))
+        self.shadow.place(self.ground_y, self.ground[0], self.ground[1], 2 * half)
         self.tile = 10.0 ** math.floor(math.log10(max(half / 4.0, 1e-3)))
 
     def clear_batches(self) -> None:
@@ -190,8 +208,7 @@ class Renderer:
             for name, value in (("view", view.T), ("projection", projection.T)):
                 if name in program:
                     program[name].write(np.ascontiguousarray(value, dtype="f4"))
-            for name, value in (("light_direction_view", light_view), ("up_view", up_view),
-                                ("light_direction_world", LIGHT_DIRECTION)):
+            for name, value in (("light_direction_view", light_view), ("up_view", up_view)):
                 if name in program:
                     program[name].value = tuple(float(x) for x in value)
             if "ground" in program:
@@ -206,45 +223,34 @@ class Renderer:
         ctx = self.ctx
         view, projection = camera.view(), camera.projection(width / max(height, 1))
         self._set_common(view, projection)
+        for name in ("sphere", "sphere quads"):
+            self.programs[name]["viewport_size"] = (float(width), float(height))
+        self._sprite_scale = projection[1, 1] * 0.5 * height  # pixels per metre at unit depth
+        self._eye, self._forward = camera.eye, -view[2, :3]
         spheres = [self._prepare_spheres(i, b) for i, b in enumerate(drawlist.spheres)]
         capsules = [self._prepare_capsules(i, b) for i, b in enumerate(drawlist.capsules)]
         boxes = [self._prepare_boxes(i, b) for i, b in enumerate(drawlist.boxes)]
         meshes = [self._prepare_mesh(i, b) for i, b in enumerate(drawlist.meshes)]
 
-        # Pass 1: ground shadow texture, top-down along the light.
-        self.shadow_framebuffer.use()
-        self.shadow_framebuffer.clear(0.0, 0.0, 0.0, 0.0)
-        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.ONE, moderngl.ONE
-        ctx.blend_equation = moderngl.MAX
-        self.programs["capsule"]["shadow_pass"] = 1
-        self.programs["mesh"]["shadow_pass"] = 1
-        for gpu, n in spheres:
-            self._render(gpu["gl"]["shadow"], moderngl.TRIANGLE_STRIP, 4, n)
-        for gpu, n in capsules:
-            self._render(gpu["gl"]["vao"], moderngl.TRIANGLES, -1, n)
-        for gpu, _ in meshes:
-            self._render(gpu["gl"]["vao"], moderngl.TRIANGLES)
-        ctx.blend_equation = moderngl.FUNC_ADD
-        ctx.disable(moderngl.BLEND)
+        self.shadow_texture.write(self.shadow.update(drawlist))
 
-        # Pass 2: the scene.
         framebuffer.use()
         ctx.viewport = (0, 0, width, height)
         framebuffer.clear(*SKY, 1.0)
-        ctx.enable(moderngl.DEPTH_TEST)
-        self.programs["capsule"]["shadow_pass"] = 0
-        self.programs["mesh"]["shadow_pass"] = 0
+        ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+        ctx.enable(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
         ground = self.programs["ground"]
         ground["tile"], ground["sky"] = self.tile, SKY
         self.shadow_texture.use(0)
         ground["shadow_texture"] = 0
         self._render(self.ground_vao, moderngl.TRIANGLE_STRIP)
-        for gpu, n in spheres:
-            self._render(gpu["gl"]["vao"], moderngl.TRIANGLE_STRIP, 4, n)
-        for gpu, n in capsules:
-            self._render(gpu["gl"]["vao"], moderngl.TRIANGLES, -1, n)
+        for gpu, n, sprites in spheres:
+            if sprites:
+                self._render(gpu["gl"]["points"], moderngl.POINTS, n)
+            else:
+                self._render(gpu["gl"]["quads"], moderngl.TRIANGLE_STRIP, 4, n)
+        for gpu, n, detail in capsules:
+            self._render(gpu["gl"][detail], moderngl.LINES if detail == "line" else moderngl.TRIANGLES, -1, n)
         box_program = self.programs["box"]
         for gpu, n, wire in boxes:
             box_program["wire"] = int(wire)
@@ -253,7 +259,7 @@ class Renderer:
         for gpu, batch in meshes:
             mesh_program["has_normals"] = int(batch.normals is not None)
             mesh_program["double_sided"] = int(batch.double_sided)
-            mesh_program["color"] = tuple(float(c) for c in (batch.color or MESH_COLOR))
+            mesh_program["color"] = tuple(float(c) for c in (MESH_COLOR if batch.color is None else batch.color))
             self._render(gpu["gl"]["vao"], moderngl.TRIANGLES)
 
     def draw_overlay(self, texture: moderngl.Texture, rectangle: tuple[float, float, float, float]) -> None:
@@ -287,17 +293,17 @@ class Renderer:
             item.release()
         gpu["gl"] = build(gpu["instances"].buffer)
 
-    def _prepare_spheres(self, index: int, batch) -> tuple[dict, int]:
+    def _prepare_spheres(self, index: int, batch) -> tuple[dict, int, bool]:
+        """Upload a sphere batch; the bool says whether point sprites can hold every sphere."""
         n = len(batch.centers)
 
         def build(buffer):
             return {
-                "vao": self.ctx.vertex_array(self.programs["sphere"], [
+                "points": self.ctx.vertex_array(self.programs["sphere"], [
+                    (buffer, "3f 1f 3f", "center", "radius", "color")]),
+                "quads": self.ctx.vertex_array(self.programs["sphere quads"], [
                     (self.quad, "2f", "corner"),
                     (buffer, "3f 1f 3f/i", "center", "radius", "color")]),
-                "shadow": self.ctx.vertex_array(self.programs["sphere_shadow"], [
-                    (self.quad, "2f", "corner"),
-                    (buffer, "3f 1f 12x/i", "center", "radius")]),
             }
 
         gpu = self._instances(("spheres", index), 7, n, build)
@@ -306,15 +312,26 @@ class Renderer:
         rows[:n, 3] = _column(batch.radii, n, 0.0)
         rows[:n, 4:7] = _column(batch.colors, n, SPHERE_COLOR)
         gpu["instances"].upload(n)
-        return gpu, n
+        # The sprite holds the silhouette widened by up to 1.2 (see sphere.glsl).
+        return gpu, n, 2.4 * self._largest_on_screen(rows[:n, 0:3], rows[:n, 3]) < self.max_sprite_pixels
 
-    def _prepare_capsules(self, index: int, batch) -> tuple[dict, int]:
+    def _largest_on_screen(self, points: np.ndarray, radii: np.ndarray) -> float:
+        """Largest screen radius (pixels) of spheres of ``radii`` at ``points`` in front of the camera."""
+        depth = (points - self._eye) @ self._forward
+        in_front = depth > 1e-3
+        if not np.any(in_front):
+            return 0.0
+        return float(np.max(radii[in_front] / depth[in_front])) * self._sprite_scale
+
+    def _prepare_capsules(self, index: int, batch) -> tuple[dict, int, str]:
+        """Upload a capsule batch; also say which mesh detail ('coarse'/'fine') it needs."""
         n = len(batch.p0)
 
         def build(buffer):
-            return {"vao": self.ctx.vertex_array(self.programs["capsule"], [
-                (self.capsule_vertices, "2f 1f 1f", "ring", "along", "end"),
-                (buffer, "3f 3f 1f 3f/i", "p0", "p1", "radius", "color")], index_buffer=self.capsule_indices)}
+            return {detail: self.ctx.vertex_array(self.programs["capsule"], [
+                (vertices, "2f 1f 1f", "ring", "along", "end"),
+                (buffer, "3f 3f 1f 3f/i", "p0", "p1", "radius", "color")], index_buffer=indices)
+                for detail, (vertices, indices) in self.capsule_meshes.items()}
 
         gpu = self._instances(("capsules", index), 10, n, build)
         rows = gpu["instances"].staging
@@ -322,7 +339,8 @@ class Renderer:
         rows[:n, 6] = _column(batch.radii, n, 0.0)
         rows[:n, 7:10] = _column(batch.colors, n, CAPSULE_COLOR)
         gpu["instances"].upload(n)
-        return gpu, n
+        widest = self._largest_on_screen(np.concatenate([rows[:n, 0:3], rows[:n, 3:6]]), np.tile(rows[:n, 6], 2))
+        return gpu, n, "line" if widest < 0.75 else "coarse" if widest < 6.0 else "fine"
 
     def _prepare_boxes(self, index: int, batch) -> tuple[dict, int, bool]:
         n = len(batch.min)

@@ -9,14 +9,9 @@ in float radius;     // per instance, m
 in vec3 color;       // per instance
 uniform mat4 view;
 uniform mat4 projection;
-uniform int shadow_pass;
-uniform vec4 ground;  // (x0, z0, 1/width, 1/depth) of the ground shadow texture
-uniform float ground_y;
-uniform vec3 light_direction_world;
 out vec3 v_position;
 out vec3 v_normal;
 out vec3 v_color;
-out float v_height;
 void main() {
     vec3 axis = p1 - p0;
     float length_axis = length(axis);
@@ -27,13 +22,6 @@ void main() {
     vec3 normal = ring.x * e1 + ring.y * e2 + along * d;
     vec3 world = mix(p0, p1, end) + radius * normal;
     v_color = color;
-    if (shadow_pass == 1) {
-        float height = world.y - ground_y;
-        vec2 flat_xz = world.xz - light_direction_world.xz * (height / light_direction_world.y);
-        v_height = height;
-        gl_Position = vec4((flat_xz - ground.xy) * ground.zw * 2.0 - 1.0, 0.0, 1.0);
-        return;
-    }
     vec4 position_view = view * vec4(world, 1.0);
     v_position = position_view.xyz;
     v_normal = mat3(view) * normal;
@@ -44,14 +32,11 @@ void main() {
 in vec3 v_position;
 in vec3 v_normal;
 in vec3 v_color;
-in float v_height;
-uniform int shadow_pass;
 out vec4 fragment;
 void main() {
-    if (shadow_pass == 1) {
-        fragment = vec4(0.6 / (1.0 + 0.5 * max(v_height, 0.0)));
-        return;
-    }
-    fragment = vec4(shade(v_color, normalize(v_normal), normalize(-v_position)), 1.0);
+    // The line LOD (capsules thinner than a pixel) has no normal: draw it unlit.
+    float normal_length = length(v_normal);
+    fragment = normal_length < 0.5 ? vec4(v_color, 1.0)
+                                   : vec4(shade(v_color, v_normal / normal_length, normalize(-v_position)), 1.0);
 }
 #endif

@@ -1,36 +1,46 @@
-// Spheres as ray-cast impostors: one instanced quad per sphere, exact silhouette and depth.
+// Spheres as ray-cast impostors writing their true depth.  The vertex stage only has to cover
+// the sphere's silhouette: as one point sprite per sphere (POINTS, the cheapest primitive on a
+// software rasteriser) or, when a sphere is too big for a sprite (QUADS defined), as an
+// instanced quad.  The fragment stage casts the view ray through the pixel at the sphere.
 #ifdef VERTEX
-in vec2 corner;      // per vertex: (+-1, +-1)
-in vec3 center;      // per instance, m
-in float radius;     // per instance, m
-in vec3 color;       // per instance
+in vec3 center;      // m
+in float radius;     // m
+in vec3 color;
+#ifdef QUADS
+in vec2 corner;      // (+-1, +-1), per vertex
+#endif
 uniform mat4 view;
 uniform mat4 projection;
+uniform vec2 viewport_size;  // pixels
 out vec3 v_center;   // view space
-out vec3 v_point;    // view space point on the quad
 out float v_radius;
 out vec3 v_color;
 void main() {
     vec3 c = (view * vec4(center, 1.0)).xyz;
     float d2 = dot(c, c);
-    // Quad in the plane of the centre, widened so the perspective silhouette always fits.
-    float widen = 1.3 * sqrt(d2 / max(d2 - radius * radius, 1e-6));
-    v_point = c + vec3(corner * radius * widen, 0.0);
+    // Perspective makes the silhouette a little wider than the radius at the centre's depth.
+    float widen = 1.15 * sqrt(d2 / max(d2 - radius * radius, 1e-6));
     v_center = c;
     v_radius = radius;
     v_color = color;
-    gl_Position = projection * vec4(v_point, 1.0);
+#ifdef QUADS
+    gl_Position = projection * vec4(c + vec3(corner * radius * widen, 0.0), 1.0);
+#else
+    gl_Position = projection * vec4(c, 1.0);
+    gl_PointSize = 2.0 * radius * widen * projection[1][1] * 0.5 * viewport_size.y / max(-c.z, 1e-6) + 2.0;
+#endif
 }
 #endif
 #ifdef FRAGMENT
 in vec3 v_center;
-in vec3 v_point;
 in float v_radius;
 in vec3 v_color;
 uniform mat4 projection;
+uniform vec2 viewport_size;
 out vec4 fragment;
 void main() {
-    vec3 direction = normalize(v_point);
+    vec2 ndc = 2.0 * gl_FragCoord.xy / viewport_size - 1.0;
+    vec3 direction = normalize(vec3(ndc.x / projection[0][0], ndc.y / projection[1][1], -1.0));
     float b = dot(direction, v_center);
     float discriminant = b * b - dot(v_center, v_center) + v_radius * v_radius;
     if (discriminant < 0.0) discard;
