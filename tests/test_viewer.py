@@ -87,7 +87,7 @@ class Sheet(FallingBalls):
                         meshes=[Mesh(vertices, triangles, None, MESH_COLOR, True)])
 
 
-FAKES = {"granular": FallingBalls, "cradle": FallingBalls, "cloth": Sheet}
+FAKES = {"granular": FallingBalls, "cloth": Sheet}  # the cradle is physim's own
 
 
 @pytest.fixture(scope="module")
@@ -124,6 +124,39 @@ def _colour_fraction(image, colour, tolerance=0.25):
     return float(np.mean(np.linalg.norm(pixels - target, axis=2) < tolerance))
 
 
+def _where_drawn(viewer, kind):
+    """Pixels that change when the DrawList's ``kind`` batches are left out, and where the
+    camera projects those batches' points (pixel x, y from the top-left)."""
+    offscreen = Offscreen(viewer.ctx, SIZE)
+    shown = viewer.current
+    images = []
+    for drawlist in (shown, dataclasses.replace(shown, **{kind: []})):
+        viewer.renderer.render(drawlist, viewer.camera, offscreen.framebuffer, SIZE)
+        images.append(np.asarray(offscreen.image(), dtype=np.float64) / 255.0)
+    mask = np.abs(images[0] - images[1]).max(axis=2) > 0.1
+    field = {"spheres": "centers", "meshes": "vertices"}[kind]
+    points = np.concatenate([getattr(batch, field) for batch in getattr(shown, kind)])
+    clip = np.c_[points, np.ones(len(points))] @ (viewer.camera.projection(SIZE[0] / SIZE[1]) @ viewer.camera.view()).T
+    projected = (0.5 * clip[:, :2] / clip[:, 3:] + 0.5) * SIZE
+    projected[:, 1] = SIZE[1] - projected[:, 1]
+    return mask, projected
+
+
+def test_cradle_balls_sit_in_the_lower_middle_and_swing(ctx):
+    view = Viewer(ctx, log=lambda text: None)
+    view.load_scene("cradle")
+    first, last = _frames(view, 61)
+    assert first.std() > 0.05
+    mask, projected = _where_drawn(view, "spheres")
+    rows, columns = np.nonzero(mask)
+    assert mask.mean() > 0.003  # five balls of 0.2 m are plainly visible
+    # The balls hang at the bottom of the frame, centred left to right.
+    assert 0.3 * SIZE[0] < columns.mean() < 0.7 * SIZE[0] and rows.mean() > 0.55 * SIZE[1]
+    # ... exactly where the camera projects their centres.
+    assert np.all(mask[projected[:, 1].astype(int), projected[:, 0].astype(int)])
+    assert np.abs(last - first).mean() > 0.001  # the balls have swung
+
+
 def test_frame_is_not_blank_shows_the_balls_in_the_middle_and_moves(viewer):
     first, last = _frames(viewer, 61)
     assert first.std() > 0.05  # not one flat colour
@@ -158,15 +191,17 @@ def test_draw_calls_do_not_depend_on_particle_count(ctx, monkeypatch):
     monkeypatch.setattr(moderngl.VertexArray, "render", counting)
     offscreen = Offscreen(ctx, SIZE)
     counts = []
-    for n in (10, 20_000):
-        view = Viewer(ctx, factories={"granular": lambda: FallingBalls(n_particles=n)}, log=lambda text: None)
-        view.load_scene("granular")
+    for scene_name, options in (("granular", {"n_particles": 10}), ("granular", {"n_particles": 20_000}),
+                                ("cradle", {"n_balls": 3}), ("cradle", {"n_balls": 300})):
+        view = Viewer(ctx, {scene_name: options}, factories=FAKES, log=lambda text: None)
+        view.load_scene(scene_name)
         calls.clear()
         view.render(offscreen.framebuffer, SIZE)
         counts.append(len(calls))
         assert view.renderer.draw_calls == len(calls)
-    # ground, the sphere batch, the wire box, the HUD panel: whatever the particle count
-    assert counts == [4, 4]
+    # ground + one per batch + the HUD panel, whatever the number of particles or balls:
+    # granular: spheres, wire box; cradle: balls, frame capsules, string capsules
+    assert counts == [4, 4, 5, 5]
 
 
 def test_interpolation_blends_by_alpha_and_keeps_new_rows():
@@ -179,12 +214,13 @@ def test_interpolation_blends_by_alpha_and_keeps_new_rows():
 def test_camera_frame_keeps_every_corner_in_view():
     camera = OrbitCamera(yaw_deg=40.0, pitch_deg=25.0)
     low, high = np.array([-2.0, 0.0, -2.0]), np.array([2.0, 4.0, 2.0])
-    camera.frame(low, high)
+    camera.frame(low, high, aspect=16 / 9)
     corners = np.array([[x, y, z, 1.0] for x in (low[0], high[0]) for y in (low[1], high[1])
                         for z in (low[2], high[2])])
     clip = corners @ (camera.projection(16 / 9) @ camera.view()).T
     ndc = clip[:, :3] / clip[:, 3:]
     assert np.all(np.abs(ndc[:, :2]) < 1.0) and np.all(clip[:, 3] > 0)
+    assert np.max(np.abs(ndc[:, :2])) > 0.85  # and it is not framed from needlessly far away
     origin, direction = camera.ray(320, 180, 640, 360)  # the centre pixel looks at the target
     np.testing.assert_allclose(origin + camera.distance * direction, camera.target, atol=1e-9)
 
@@ -206,6 +242,11 @@ def test_keys_switch_reset_pause_and_single_step(viewer):
     assert not viewer.paused and viewer.scene.steps == 3
     viewer.key("3")
     assert viewer.scene_name == "cloth" and isinstance(viewer.scene, Sheet) and viewer.scene.steps == 0
+    viewer.key("2")
+    assert viewer.scene_name == "cradle" and type(viewer.scene).__name__ == "NewtonsCradle"
+    viewer.key("+")  # one more lifted ball: the cradle is rebuilt with lifted=2
+    assert viewer.scene.params["lifted"] == 2 and viewer.scene.steps == 0
+    assert np.count_nonzero(viewer.scene.angles) == 2
     viewer.key("1")
     assert viewer.scene_name == "granular" and type(viewer.scene) is FallingBalls
     viewer.key("+")
@@ -233,6 +274,24 @@ def test_ctrl_drag_picks_the_ball_under_the_cursor_and_pulls_it(viewer):
     assert np.linalg.norm(viewer.scene.positions[nearest] - goal) < 0.3 * start
     viewer.mouse_release()
     assert viewer.grab is None
+
+
+def test_ctrl_drag_swings_a_cradle_ball_towards_the_cursor(ctx):
+    view = Viewer(ctx, {"cradle": {"lifted": 0}}, log=lambda text: None)
+    view.load_scene("cradle")
+    view.paused = True
+    ball = view.scene.positions[2].copy()  # the middle ball, at rest
+    clip = np.append(ball, 1.0) @ (view.camera.projection(SIZE[0] / SIZE[1]) @ view.camera.view()).T
+    x, y = (0.5 * clip[:2] / clip[3] + 0.5) * SIZE
+    view.mouse_press(x, y, "left", ctrl=True, size=SIZE)
+    assert view.grab["index"] == 2
+    right = view.camera.view()[0, :3]
+    view.mouse_drag(x + 80, y, 80, 0, "left", SIZE)  # drag to the right on screen
+    for _ in range(10):
+        view.single_step()
+    # The pendulum state itself moved: the ball swung the way the cursor went.
+    assert abs(view.scene.angles[2]) > 1e-3
+    assert (view.scene.positions[2] - ball) @ right > 0.0
 
 
 def test_render_frames_writes_numbered_pngs_and_a_gif(viewer, tmp_path):

@@ -7,9 +7,10 @@ named keys (:meth:`Viewer.key`) and mouse events, and ask it to draw into a fram
 (``viewer.headless``) are both thin wrappers, so tests drive exactly what a user drives.
 
 Picking (Ctrl + left drag) pulls the item under the cursor towards the cursor ray with a
-critically damped spring: before every physics step the picked row of ``scene.velocities`` gets
-``dv = dt * (omega^2 (target - x) - 2 omega v)`` (omega = 12 rad/s), which the position-based
-scenes carry through their prediction step like any other velocity.
+critically damped spring: before every physics step the picked item gets
+``dv = dt * (omega^2 (target - x) - 2 omega v)`` (omega = 12 rad/s) through its scene's state
+arrays (:func:`pull_item`), which the position-based scenes carry through their prediction step
+like any other velocity.
 """
 
 from __future__ import annotations
@@ -87,6 +88,21 @@ PARAMETERS = {
 }
 
 
+def pull_item(scene, index: int, velocity_change: np.ndarray) -> None:
+    """Add ``velocity_change`` (3,) m/s to item ``index`` through the scene's state arrays.
+
+    Particle scenes (granular, cloth) expose ``velocities`` as a view of their state.  The
+    cradle's state is pendulum angles (its ``velocities`` are recomputed): there the change is
+    projected on the swing direction t = (cos theta, sin theta, 0), so omega += (dv . t) / L.
+    """
+    if hasattr(scene, "angular_velocities"):
+        theta = float(scene.angles[index])
+        tangent = np.array([np.cos(theta), np.sin(theta), 0.0])
+        scene.angular_velocities[index] += float(velocity_change @ tangent) / scene.model.length
+    else:
+        scene.velocities[index] += velocity_change
+
+
 def default_factory(name: str) -> Callable[..., object]:
     """The physim scene class for ``name`` (imported on first use)."""
     import physim.scenes
@@ -135,6 +151,8 @@ class Viewer:
         self.physics_ms = 0.0
         self.render_ms = 0.0
         self.alpha = 0.0
+        self.aspect = 16 / 9  # of the last frame drawn (for F)
+        self._hud_refreshed = -1.0
         self.last_frame: tuple[moderngl.Framebuffer, tuple[int, int]] | None = None
 
     # --- scenes ---------------------------------------------------------------------------
@@ -165,7 +183,7 @@ class Viewer:
 
     def frame_scene(self) -> None:
         """Point the camera at everything the scene draws."""
-        self.camera.frame(*self.current.bounds())
+        self.camera.frame(*self.current.bounds(), aspect=self.aspect)
 
     def change_parameter(self, direction: int) -> None:
         """+1 / -1: change the scene's main parameter (see :data:`PARAMETERS`)."""
@@ -213,6 +231,7 @@ class Viewer:
     # --- input ------------------------------------------------------------------------------
     def key(self, name: str) -> None:
         """Handle a key by name: '1'..'3', 'r', 'space', 'p', 'n', '.', 'h', '+', '-', 's', 'f'."""
+        self._hud_refreshed = -1.0  # show the key's effect in the next frame
         if name in SCENE_KEYS:
             self.load_scene(SCENE_KEYS[name])
         elif name == "r":
@@ -276,8 +295,8 @@ class Viewer:
         index = self.grab["index"]
         target = origin + self.grab["depth"] * direction
         position, velocity = self.scene.positions[index], self.scene.velocities[index]
-        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity
-        self.scene.velocities[index] = velocity + dt * pull
+        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity  # m/s^2
+        pull_item(self.scene, index, dt * pull)
 
     # --- drawing ----------------------------------------------------------------------------
     def counts(self) -> str:
@@ -313,11 +332,15 @@ class Viewer:
     def render(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], hud: bool = True) -> None:
         """Draw the current frame (positions interpolated by alpha) into ``framebuffer``."""
         started = time.perf_counter()
+        self.aspect = size[0] / max(size[1], 1)
         self.renderer.draw_calls = 0
         shown = self.current if self.paused else interpolate(self.previous, self.current, self.alpha)
         self.renderer.render(shown, self.camera, framebuffer, size)
         if hud:
-            self.hud.set_text(self.hud_text())
+            # Rasterising text costs milliseconds: refresh the figures 4 times a second.
+            if started - self._hud_refreshed > 0.25 or self.hud.text is None:
+                self.hud.set_text(self.hud_text())
+                self._hud_refreshed = started
             self.renderer.draw_overlay(self.hud.texture, self.hud.rectangle(size, "top-left"))
             if self.show_help:
                 self.help_panel.set_text(HELP)

@@ -92,12 +92,23 @@ class OrbitCamera:
         """Scale the distance by 0.9 per scroll click towards the target."""
         self.distance = min(max(self.distance * 0.9 ** clicks, 1e-3), 1e4)
 
-    def frame(self, low: np.ndarray, high: np.ndarray) -> None:
-        """Aim at the centre of the box [low, high] from far enough to see all of it."""
+    def frame(self, low: np.ndarray, high: np.ndarray, aspect: float = 16 / 9) -> None:
+        """Aim at the centre of the box [low, high], just far enough back that all eight corners
+        are in view at the current yaw and pitch (``aspect`` = width / height)."""
         low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
         self.target = 0.5 * (low + high)
-        radius = max(0.5 * float(np.linalg.norm(high - low)), 1e-3)
-        self.distance = 1.1 * radius / math.sin(math.radians(self.fov_deg) / 2.0)
+        self.distance = 1.0
+        view = self.view()
+        right, up, backward = view[0, :3], view[1, :3], view[2, :3]
+        tan_vertical = math.tan(math.radians(self.fov_deg) / 2.0)
+        tan_horizontal = tan_vertical * aspect
+        corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1])
+                            for z in (low[2], high[2])]) - self.target
+        # A corner at offset c is in view from distance d when |c.right| <= (d - c.backward) tan_h
+        # and |c.up| <= (d - c.backward) tan_v (the camera sits at target + d * backward).
+        towards = corners @ backward
+        needed = towards + np.maximum(np.abs(corners @ right) / tan_horizontal, np.abs(corners @ up) / tan_vertical)
+        self.distance = max(1.08 * float(np.max(needed)), 1e-3)
 
     def ray(self, x_pixels: float, y_pixels: float, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
         """World ray (origin (3,), unit direction (3,)) through a window pixel (origin bottom-left)."""

@@ -42,6 +42,7 @@ SPHERE_COLOR = (0.25, 0.50, 0.85)
 CAPSULE_COLOR = (0.62, 0.62, 0.66)
 BOX_COLOR = (0.35, 0.35, 0.38)
 MESH_COLOR = (0.80, 0.22, 0.18)
+SKY_AMBIENT = (0.34, 0.37, 0.42)  # lighting.glsl's ambient light from straight above
 #: Unit vector towards the sun (world space): high and to one side, so shadows fall short.
 LIGHT_DIRECTION = np.array([0.45, 0.85, 0.30]) / np.linalg.norm([0.45, 0.85, 0.30])
 
@@ -241,6 +242,8 @@ class Renderer:
         ctx.enable(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
         ground = self.programs["ground"]
         ground["tile"], ground["sky"] = self.tile, SKY
+        # lighting.glsl's shade() for the normal +y, without the specular term: sky ambient + diffuse.
+        ground["light"] = tuple(float(a + 0.8 * LIGHT_DIRECTION[1]) for a in SKY_AMBIENT)
         self.shadow_texture.use(0)
         ground["shadow_texture"] = 0
         self._render(self.ground_vao, moderngl.TRIANGLE_STRIP)
