@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from physim import ConfigError, SimulationDiverged
+from physim.problems import Pendulum
 from physim.scenes.cradle import NewtonsCradle
 
 FRAME = 1.0 / 60.0
@@ -120,21 +121,10 @@ def test_restitution_law_one_ball_on_one_at_rest():
     assert after[1] == pytest.approx((1 + e) / 2 * u, abs=1e-6)
 
 
-def elliptic_k(k):
-    """Complete elliptic integral of the first kind K(k) = pi / (2 AGM(1, sqrt(1 - k^2)))."""
-    a, b = 1.0, math.sqrt(1.0 - k * k)
-    while abs(a - b) > 1e-15 * a:
-        a, b = 0.5 * (a + b), math.sqrt(a * b)
-    return math.pi / (2.0 * a)
-
-
-def test_elliptic_k_reference_values():
-    assert elliptic_k(0.0) == pytest.approx(math.pi / 2, rel=1e-15)
-    assert elliptic_k(math.sqrt(0.5)) == pytest.approx(1.8540746773013719, rel=1e-14)
-
-
 @pytest.mark.parametrize("angle_deg", [10.0, 30.0, 60.0])
 def test_free_ball_period(angle_deg):
+    # physim.problems.Pendulum: T = 4 sqrt(L/g) K(sin(theta0/2)) and the exact Jacobi-function motion
+    pendulum = Pendulum(length=LENGTH, g=GRAVITY, theta0=math.radians(angle_deg))
     scene = NewtonsCradle(n_balls=1, lifted=1, angle_deg=angle_deg)
     crossings = []  # upward zero crossings of the angle, linearly interpolated
     previous = scene.angles[0]
@@ -145,12 +135,21 @@ def test_free_ball_period(angle_deg):
             crossings.append(scene.time - FRAME * current / (current - previous))
         previous = current
     period = (crossings[-1] - crossings[0]) / (len(crossings) - 1)
-    theta0 = math.radians(angle_deg)
-    exact = 4.0 * math.sqrt(LENGTH / GRAVITY) * elliptic_k(math.sin(theta0 / 2.0))
-    assert abs(period / exact - 1.0) < 1e-3
-    # sanity: the large-angle period is measurably longer than the small-angle 2 pi sqrt(L/g)
-    if angle_deg == 60.0:
+    assert abs(period / pendulum.period - 1.0) < 1e-3
+    # the whole swing, not just its period: released at -theta0, the ball is at -theta(t)
+    assert -scene.angles[0] == pytest.approx(pendulum.exact(scene.time)[0][0, 0], abs=1e-6)
+    if angle_deg == 60.0:  # the large-angle period is measurably longer than 2 pi sqrt(L/g)
         assert period > 1.05 * 2 * math.pi * math.sqrt(LENGTH / GRAVITY)
+
+
+def test_air_damping_decays_energy_exponentially():
+    # theta'' = -(g/L) sin theta - c theta': dE/dt = -c m L^2 theta'^2, on average -c E at small angles
+    damping = 0.02
+    scene = NewtonsCradle(n_balls=1, lifted=1, angle_deg=5.0, damping=damping)
+    start = scene.energy()["total"]
+    for _ in range(round(20.0 / FRAME)):
+        scene.step(FRAME)
+    assert scene.energy()["total"] / start == pytest.approx(math.exp(-damping * scene.time), rel=1e-2)
 
 
 def test_rods_never_stretch_and_balls_never_overlap():
