@@ -317,10 +317,10 @@ def closest_point_triangle(p, a, b, c):
     total = va + vb + vc
     if total <= 0.0:  # zero area (collinear vertices): the best of the three edges
         return _closest_point_edges(p, a, b, c)
-    v = vb / total
+    v = vb / total  # inside the face va, vb, vc > 0: every weight is >= 0, even after rounding
     w = vc / total
     return (a[0] + ab[0] * v + ac[0] * w, a[1] + ab[1] * v + ac[1] * w, a[2] + ab[2] * v + ac[2] * w), \
-        (1.0 - v - w, v, w)
+        (va / total, v, w)
 
 
 @numba.njit(cache=True)

@@ -666,27 +666,75 @@ def _sort_segments(out, row_start):
             out[k + 1, 1] = value
 
 
-def _grid_for(positions: np.ndarray, cell_size: float) -> UniformGrid:
-    """A grid over the bounding box of ``positions``: dense if its table is O(N), else hashed."""
+def fitted_grid(positions, cell_size: float) -> UniformGrid:
+    """A grid over the bounding box of ``positions``, built: dense when its table has at most
+    ``4 N + 4096`` cells, hashed otherwise (so memory stays O(N) for sparse clouds).
+
+    Parameters
+    ----------
+    positions : ndarray (N, 3) float32 or float64
+        Points (m), finite.
+    cell_size : float
+        Cell edge (m), > 0.
+    """
+    positions = _checked_positions(positions)
+    cell_size = _validate.positive("cell_size", cell_size)
     chunk_bounds = np.empty((16, 6))
-    if _bounds(positions, chunk_bounds):
+    if positions.shape[0] == 0 or _bounds(positions, chunk_bounds):
         _validate.points("positions", positions)  # raises, naming the first bad row
+        chunk_bounds[:] = 0.0
     low, high = chunk_bounds[:, :3].min(axis=0), chunk_bounds[:, 3:].max(axis=0)
     spans = (high - low) / cell_size
     if spans.max() >= MAX_CELL_COORDINATE:
         raise ConfigError(f"positions span {spans.max():.3g} cells of {cell_size:.3g} m, more than "
                           f"{MAX_CELL_COORDINATE:.3g}: the radius is too small for this domain")
     dims = np.floor(spans).astype(np.int64) + 1
-    n = positions.shape[0]
-    if float(dims[0]) * float(dims[1]) * float(dims[2]) <= 4 * n + 4096:
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) <= 4 * positions.shape[0] + 4096:
         grid = UniformGrid(cell_size, origin=low, dims=dims)
     else:
         grid = UniformGrid(cell_size, origin=low)
     return grid.build(positions)
 
 
+def _checked_positions(positions) -> np.ndarray:
+    """(N, 3) float32/float64 C-contiguous; finiteness is checked by the kernels that read it."""
+    positions = np.asarray(positions)
+    if positions.dtype not in _validate.FLOAT_DTYPES or positions.ndim != 2 or positions.shape[1] != 3:
+        positions = _validate.points("positions", positions)
+    return np.ascontiguousarray(positions)
+
+
+def grid_pairs(grid: UniformGrid, radius: float) -> np.ndarray:
+    """All pairs closer than ``radius`` among the particles of a built grid (see ``pairs``).
+
+    Reads ``grid.sorted_positions``, the positions at the last build.  Needs
+    ``grid.cell_size >= radius * (1 + CELL_MARGIN)``.
+    """
+    radius = _validate.positive("radius", radius)
+    if radius * (1.0 + CELL_MARGIN) > grid.cell_size:
+        raise ConfigError(f"radius must be <= cell_size / (1 + {CELL_MARGIN:g}) = "
+                          f"{grid.cell_size / (1.0 + CELL_MARGIN):.6g} m for this grid (got {radius!r})")
+    n = grid.n_particles
+    counts = np.empty(n, dtype=np.int64)
+    buffer = np.empty(n * PAIR_BUFFER, dtype=np.int64)
+    scan = (grid.sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
+            grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys, counts, buffer)
+    if n:
+        (_scan_pairs_dense if grid.dense else _scan_pairs_hashed)(*scan)
+    offsets = np.empty(n, dtype=np.int64)
+    partners = np.empty(_exclusive_prefix_sum(counts, offsets), dtype=np.int64)
+    _gather_partners(*scan, offsets, partners)
+    result = np.empty((partners.shape[0], 2), dtype=np.int64)
+    row_start = np.empty(n + 1, dtype=np.int64)
+    _assemble_rows(grid.sorted_ids, counts, partners, row_start, result)
+    _sort_segments(result, row_start)
+    return result
+
+
 def pairs(positions, radius: float) -> np.ndarray:
     """All pairs of points closer than ``radius``: ``|x_i - x_j| < radius``.
+
+    ``fitted_grid`` (build) then ``grid_pairs`` (scan) with cells of ``radius * (1 + CELL_MARGIN)``.
 
     Parameters
     ----------
@@ -701,29 +749,9 @@ def pairs(positions, radius: float) -> np.ndarray:
         Each pair once as ``(i, j)`` with ``i < j``; rows sorted lexicographically.  The same
         array for any thread count.
     """
-    positions = np.asarray(positions)
-    if positions.dtype not in _validate.FLOAT_DTYPES or positions.ndim != 2 or positions.shape[1] != 3:
-        positions = _validate.points("positions", positions)  # converts or raises; finiteness below
-    positions = np.ascontiguousarray(positions)
+    positions = _checked_positions(positions)
     radius = _validate.positive("radius", radius)
-    n = positions.shape[0]
-    if n < 2:
-        _validate.points("positions", positions)  # a lone NaN is still an error
-        return np.zeros((0, 2), dtype=np.int64)
-    grid = _grid_for(positions, radius * (1.0 + CELL_MARGIN))
-    counts = np.empty(n, dtype=np.int64)
-    buffer = np.empty(n * PAIR_BUFFER, dtype=np.int64)
-    scan = (grid.sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
-            grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys, counts, buffer)
-    (_scan_pairs_dense if grid.dense else _scan_pairs_hashed)(*scan)
-    offsets = np.empty(n, dtype=np.int64)
-    partners = np.empty(_exclusive_prefix_sum(counts, offsets), dtype=np.int64)
-    _gather_partners(*scan, offsets, partners)
-    result = np.empty((partners.shape[0], 2), dtype=np.int64)
-    row_start = np.empty(n + 1, dtype=np.int64)
-    _assemble_rows(grid.sorted_ids, counts, partners, row_start, result)
-    _sort_segments(result, row_start)
-    return result
+    return grid_pairs(fitted_grid(positions, radius * (1.0 + CELL_MARGIN)), radius)
 
 
 @numba.njit(parallel=True, cache=True)

@@ -19,13 +19,16 @@ def brute_pairs(positions, radius):
     """O(N^2) reference with the same float64 arithmetic: |xi - xj|^2 < radius^2, i < j."""
     x = np.asarray(positions, dtype=np.float64)
     n = x.shape[0]
-    if n < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    d2 = np.zeros((n, n))
-    for k in range(3):  # summed in the same order as the kernel (x, then y, then z)
-        d2 = d2 + (x[:, None, k] - x[None, :, k]) ** 2
-    i, j = np.nonzero(np.triu(d2 < radius * radius, 1))
-    return np.stack([i, j], axis=1).astype(np.int64)
+    rows = [np.zeros((0, 2), dtype=np.int64)]
+    for start in range(0, n, 500):  # blocks of rows keep the distance matrix small
+        block = x[start:start + 500]
+        d2 = np.zeros((len(block), n))
+        for k in range(3):  # summed in the kernel's order: x, then y, then z
+            d2 = d2 + (block[:, None, k] - x[None, :, k]) ** 2
+        i, j = np.nonzero(d2 < radius * radius)
+        keep = start + i < j
+        rows.append(np.stack([start + i[keep], j[keep]], axis=1).astype(np.int64))
+    return np.concatenate(rows)
 
 
 def assert_pairs_equal(positions, radius):
