@@ -47,14 +47,21 @@ def coefficients(dt: float, dtype) -> np.ndarray:
     return np.array([dt, dt / 2.0, dt / 6.0, dt * dt, 1.5 * dt], dtype=dtype)
 
 
+# Each kernel walks the state as flat (3N,) views: one element-wise loop that LLVM vectorises.
+# The (N, 3) double loop did not vectorise and ran 2-3x slower (measured on 10^6 particles).
+# One view per statement: with tuple unpacking (``xf, df = x.reshape(-1), ...``) the parallel
+# compiler lost track of the aliasing and dropped the writes (caught by the serial-vs-parallel test).
+
 def _euler(accel, args, x, v, t, c, work, count):
     a = work[0]
     accel(x, v, t, a, *args)
     h = c[_H]
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            x[i, k] += h * v[i, k]
-            v[i, k] += h * a[i, k]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    af = a.reshape(-1)
+    for j in prange(xf.shape[0]):
+        xf[j] += h * vf[j]
+        vf[j] += h * af[j]
     count[0] += 1
 
 
@@ -62,10 +69,13 @@ def _symplectic_euler(accel, args, x, v, t, c, work, count):
     a = work[0]
     accel(x, v, t, a, *args)
     h = c[_H]
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            v[i, k] += h * a[i, k]
-            x[i, k] += h * v[i, k]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    af = a.reshape(-1)
+    for j in prange(xf.shape[0]):
+        velocity = vf[j] + h * af[j]
+        vf[j] = velocity
+        xf[j] += h * velocity
     count[0] += 1
 
 
@@ -73,93 +83,103 @@ def _verlet(accel, args, x, v, t, c, work, count):
     # Summed form (Hairer, Lubich & Wanner, Geometric Numerical Integration, VIII.5): keep the
     # displacement d_n = x_n - x_{n-1} instead of x_{n-1}, so round-off grows like n eps instead
     # of n^2 eps (it matters in float32).  work[0] = d_n, work[1] = a_n (from the previous step).
-    displacement, a = work[0], work[1]
     h, half_h, h2 = c[_H], c[_HALF_H], c[_H2]
+    a = work[1]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    df = work[0].reshape(-1)
+    af = a.reshape(-1)
     if count[0] == 0:
         accel(x, v, t, a, *args)
-        for i in prange(x.shape[0]):
-            for k in range(3):  # d_0 = x_0 - x_{-1} from the backward Taylor step h v_0 - h^2/2 a_0
-                displacement[i, k] = h * v[i, k] - half_h * h * a[i, k]
-    for i in prange(x.shape[0]):
-        for k in range(3):  # x_{n+1} = 2 x_n - x_{n-1} + h^2 a_n, written d += h^2 a; x += d
-            d = displacement[i, k] + h2 * a[i, k]
-            displacement[i, k] = d
-            x[i, k] += d
-            # v_{n+1/2} = d_{n+1}/h: velocity-dependent forces see the same half-step velocity
-            # as in velocity Verlet.
-            v[i, k] = d / h
+        for j in prange(xf.shape[0]):  # d_0 = x_0 - x_{-1} from the backward Taylor step
+            df[j] = h * vf[j] - half_h * h * af[j]
+    for j in prange(xf.shape[0]):  # x_{n+1} = 2 x_n - x_{n-1} + h^2 a_n, as d += h^2 a; x += d
+        d = df[j] + h2 * af[j]
+        df[j] = d
+        xf[j] += d
+        # v_{n+1/2} = d_{n+1}/h: velocity-dependent forces see the half-step velocity, as in
+        # velocity Verlet.
+        vf[j] = d / h
     accel(x, v, t + h, a, *args)
-    for i in prange(x.shape[0]):
-        for k in range(3):  # v_{n+1} = v_{n+1/2} + h/2 a_{n+1}: second order, as in velocity Verlet
-            v[i, k] += half_h * a[i, k]
+    for j in prange(xf.shape[0]):  # v_{n+1} = v_{n+1/2} + h/2 a_{n+1}: second order
+        vf[j] += half_h * af[j]
     count[0] += 1
 
 
 def _velocity_verlet(accel, args, x, v, t, c, work, count):
     a = work[0]  # a_n, kept from the previous step (first same as last)
     h, half_h = c[_H], c[_HALF_H]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    af = a.reshape(-1)
     if count[0] == 0:
         accel(x, v, t, a, *args)
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            v[i, k] += half_h * a[i, k]
-            x[i, k] += h * v[i, k]
+    for j in prange(xf.shape[0]):
+        velocity = vf[j] + half_h * af[j]
+        vf[j] = velocity
+        xf[j] += h * velocity
     accel(x, v, t + h, a, *args)
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            v[i, k] += half_h * a[i, k]
+    for j in prange(xf.shape[0]):
+        vf[j] += half_h * af[j]
     count[0] += 1
 
 
 def _rk4(accel, args, x, v, t, c, work, count):
     # work: 0 stage x, 1 stage v, 2 stage a, 3 sum of x slopes, 4 sum of v slopes.
-    xs, vs, a, sum_x, sum_v = work[0], work[1], work[2], work[3], work[4]
+    xs, vs, a = work[0], work[1], work[2]
     h, half_h, sixth_h = c[_H], c[_HALF_H], c[_SIXTH_H]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    xsf = xs.reshape(-1)
+    vsf = vs.reshape(-1)
+    af = a.reshape(-1)
+    sum_x = work[3].reshape(-1)
+    sum_v = work[4].reshape(-1)
     accel(x, v, t, a, *args)  # k1 = (v, a)
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            sum_x[i, k] = v[i, k]
-            sum_v[i, k] = a[i, k]
-            xs[i, k] = x[i, k] + half_h * v[i, k]
-            vs[i, k] = v[i, k] + half_h * a[i, k]
+    for j in prange(xf.shape[0]):
+        sum_x[j] = vf[j]
+        sum_v[j] = af[j]
+        xsf[j] = xf[j] + half_h * vf[j]
+        vsf[j] = vf[j] + half_h * af[j]
     for stage in range(2):  # k2 and k3, both taken at t + h/2 and weighted 2
         accel(xs, vs, t + half_h, a, *args)
         step = half_h if stage == 0 else h
-        for i in prange(x.shape[0]):
-            for k in range(3):
-                slope_x = vs[i, k]
-                sum_x[i, k] += slope_x + slope_x
-                sum_v[i, k] += a[i, k] + a[i, k]
-                xs[i, k] = x[i, k] + step * slope_x
-                vs[i, k] = v[i, k] + step * a[i, k]
+        for j in prange(xf.shape[0]):
+            slope_x, slope_v = vsf[j], af[j]
+            sum_x[j] += slope_x + slope_x
+            sum_v[j] += slope_v + slope_v
+            xsf[j] = xf[j] + step * slope_x
+            vsf[j] = vf[j] + step * slope_v
     accel(xs, vs, t + h, a, *args)  # k4
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            x[i, k] += sixth_h * (sum_x[i, k] + vs[i, k])
-            v[i, k] += sixth_h * (sum_v[i, k] + a[i, k])
+    for j in prange(xf.shape[0]):
+        xf[j] += sixth_h * (sum_x[j] + vsf[j])
+        vf[j] += sixth_h * (sum_v[j] + af[j])
     count[0] += 1
 
 
 def _ab2(accel, args, x, v, t, c, work, count):
     # work: 0 a_n, 1 v_{n-1}, 2 a_{n-1}.
-    a, previous_v, previous_a = work[0], work[1], work[2]
+    a = work[0]
     h, half_h, three_half_h = c[_H], c[_HALF_H], c[_THREE_HALF_H]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    af = a.reshape(-1)
+    previous_v = work[1].reshape(-1)
+    previous_a = work[2].reshape(-1)
     accel(x, v, t, a, *args)
     if count[0] == 0:  # the thesis starts AB2 with one explicit Euler step
-        for i in prange(x.shape[0]):
-            for k in range(3):
-                previous_v[i, k] = v[i, k]
-                previous_a[i, k] = a[i, k]
-                x[i, k] += h * v[i, k]
-                v[i, k] += h * a[i, k]
+        for j in prange(xf.shape[0]):
+            previous_v[j] = vf[j]
+            previous_a[j] = af[j]
+            xf[j] += h * vf[j]
+            vf[j] += h * af[j]
     else:
-        for i in prange(x.shape[0]):
-            for k in range(3):
-                vn, an = v[i, k], a[i, k]
-                x[i, k] += three_half_h * vn - half_h * previous_v[i, k]
-                v[i, k] += three_half_h * an - half_h * previous_a[i, k]
-                previous_v[i, k] = vn
-                previous_a[i, k] = an
+        for j in prange(xf.shape[0]):
+            vn, an = vf[j], af[j]
+            xf[j] += three_half_h * vn - half_h * previous_v[j]
+            vf[j] += three_half_h * an - half_h * previous_a[j]
+            previous_v[j] = vn
+            previous_a[j] = an
     count[0] += 1
 
 

@@ -5,7 +5,7 @@ Both functions run the real kernels (:mod:`physim.integrators`) on the problems 
 
 *Error* is the phase-space distance to the exact solution at the end time,
 ``sqrt(|x - x_exact|^2 + tau^2 |v - v_exact|^2)`` with ``tau = period / (2 pi)`` so both terms are
-lengths (m).  Velocity must be part of it: symplectic Euler's positions are second-order
+lengths (m; rad for the pendulum, whose state is an angle).  Velocity must be part of it: symplectic Euler's positions are second-order
 accurate (it is velocity Verlet shifted by half a kick, v -> v + h/2 a(x)); only its velocities
 show its first order.
 
@@ -35,12 +35,12 @@ class WorkPrecisionRow(NamedTuple):
 
     method: str
     dt: float          #: step in s
-    error: float       #: phase-space error at the end time, m
+    error: float       #: phase-space error at the end time, m (rad for the pendulum)
     seconds: float     #: wall-clock time of the run (compiled, best of ``repeats``), s
 
 
 def phase_error(problem, x: np.ndarray, v: np.ndarray, t: float) -> float:
-    """Phase-space distance (m) of ``(x, v)`` from ``problem.exact(t)`` (see module docstring)."""
+    """Phase-space distance of ``(x, v)`` from ``problem.exact(t)``, in the unit of x (see module docstring)."""
     exact_x, exact_v = problem.exact(t)
     tau = problem.period / (2.0 * math.pi)
     return math.sqrt(float(np.sum((x - exact_x) ** 2)) + tau * tau * float(np.sum((v - exact_v) ** 2)))
@@ -88,6 +88,19 @@ def work_precision(problem, methods: Iterable[str], dts: Sequence[float], t_end:
                 best = min(best, time.perf_counter() - start)
             rows.append(WorkPrecisionRow(method, dt, phase_error(problem, x, v, n_steps * dt), best))
     return rows
+
+
+def energy_drift(problem, method: str, dt: float, t_end: float) -> float:
+    """Relative energy change (E_end - E0) / |E0| after ``round(t_end / dt)`` steps of ``method``.
+
+    Parameters are as in :func:`work_precision`; ``problem.energy`` gives E (J/kg).
+    """
+    dt = _validate.positive("dt", dt)
+    t_end = _validate.positive("t_end", t_end)
+    x0, v0 = problem.initial_state()
+    x, v = integrate(method, x0, v0, problem.accel, dt, max(1, round(t_end / dt)), args=problem.args)
+    energy0 = float(problem.energy(x0, v0)[0])
+    return (float(problem.energy(x, v)[0]) - energy0) / abs(energy0)
 
 
 def energy_growth(method: str, omega: float, omega_dt: float, steps: int, window: int) -> float:
