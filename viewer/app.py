@@ -38,18 +38,22 @@ COMPILE_NOTICE = ("Building the scene. The first run compiles physim's Numba ker
                   "later runs load them from the cache.")
 PICK_OMEGA = 12.0  # rad/s: the picking spring's natural frequency
 
-HELP = """\
-Controls
-  left drag          orbit            right drag     pan
-  scroll             zoom             F              frame the scene
-  Ctrl + left drag   grab and pull a particle, ball or cloth vertex
-  1 / 2 / 3          granular / cradle / cloth
-  R                  reset the scene
-  Space or P         pause / resume
-  N or .             single step (while paused)
-  + / -              change the scene's main parameter
-  S                  screenshot (PNG)
-  H                  this help"""
+HELP = "\n".join("\t".join(row) for row in (
+    ("Controls", ""),
+    ("left drag", "orbit"),
+    ("right drag", "pan"),
+    ("scroll", "zoom"),
+    ("F", "frame the scene"),
+    ("Ctrl + left drag", "grab and pull a particle, ball or cloth vertex"),
+    ("1 / 2 / 3", "granular / cradle / cloth"),
+    ("R", "reset the scene"),
+    ("Space or P", "pause / resume"),
+    ("N or .", "single step (while paused)"),
+    ("+ / -", "change the scene's main parameter"),
+    ("S", "screenshot (PNG)"),
+    ("H", "this help"),
+    ("Esc", "quit"),
+))
 
 
 # --- the main parameter of each scene (the +/- keys) ------------------------------------------
@@ -153,6 +157,9 @@ class Viewer:
         self.alpha = 0.0
         self.aspect = 16 / 9  # of the last frame drawn (for F)
         self._hud_refreshed = -1.0
+        self.screenshot_requested = False
+        #: Reads a drawn frame as an image; the window replaces it (see viewer.window).
+        self.frame_reader: Callable[[moderngl.Framebuffer, tuple[int, int]], Image.Image] = read_image
         self.last_frame: tuple[moderngl.Framebuffer, tuple[int, int]] | None = None
 
     # --- scenes ---------------------------------------------------------------------------
@@ -247,7 +254,7 @@ class Viewer:
         elif name in ("+", "-"):
             self.change_parameter(+1 if name == "+" else -1)
         elif name == "s":
-            self.status = f"saved {self.screenshot()}"
+            self.screenshot_requested = True  # taken right after the next frame is drawn
         elif name == "f":
             self.frame_scene()
 
@@ -348,6 +355,9 @@ class Viewer:
         self.ctx.finish()
         self.render_ms = 1e3 * (time.perf_counter() - started)
         self.last_frame = (framebuffer, size)
+        if self.screenshot_requested:
+            self.screenshot_requested = False
+            self.status = f"saved {self.screenshot()}"
 
     def render_message(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], text: str) -> None:
         """A plain frame with ``text`` in the middle (the start-up notice)."""
@@ -360,5 +370,5 @@ class Viewer:
         """Save the last rendered frame as PNG (default ``screenshot_<scene>_<step>.png``)."""
         framebuffer, size = self.last_frame
         path = Path(path or f"screenshot_{self.scene_name}_{self.scene.steps:06d}.png")
-        read_image(framebuffer, size).save(path)
+        self.frame_reader(framebuffer, size).save(path)
         return path

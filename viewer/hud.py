@@ -11,7 +11,9 @@ import moderngl
 from PIL import Image, ImageDraw, ImageFont
 
 FONT_SIZE = 15
+LINE_SPACING = 4
 PADDING = 8
+COLUMN_GAP = 18
 
 
 class TextPanel:
@@ -25,21 +27,26 @@ class TextPanel:
         self.size = (0, 0)
 
     def set_text(self, text: str) -> None:
-        """Rasterise ``text`` (several lines) unless it is already shown."""
+        """Rasterise ``text`` unless it is already shown.  Tabs separate aligned columns."""
         if text == self.text:
             return
         self.text = text
-        measure = ImageDraw.Draw(Image.new("RGBA", (1, 1)))
-        left, top, right, bottom = measure.multiline_textbbox((0, 0), text, font=self.font, spacing=4)
-        size = (int(right) + 2 * PADDING, int(bottom) + 2 * PADDING)
+        rows = [line.split("\t") for line in text.split("\n")]
+        columns = max(len(row) for row in rows)
+        widths = [max((self.font.getlength(row[k]) for row in rows if len(row) > k), default=0.0)
+                  for k in range(columns)]
+        starts = [PADDING + sum(widths[:k]) + COLUMN_GAP * k for k in range(columns)]
+        line_height = FONT_SIZE + LINE_SPACING
+        size = (int(starts[-1] + widths[-1]) + PADDING, len(rows) * line_height + 2 * PADDING - LINE_SPACING)
         image = Image.new("RGBA", size, (20, 22, 28, 170))
-        ImageDraw.Draw(image).multiline_text((PADDING, PADDING), text, font=self.font,
-                                             fill=(240, 240, 240, 255), spacing=4)
+        draw = ImageDraw.Draw(image)
+        for number, row in enumerate(rows):
+            for k, cell in enumerate(row):
+                draw.text((starts[k], PADDING + number * line_height), cell, font=self.font, fill=(240, 240, 240, 255))
         if self.texture is None or self.texture.size[0] < size[0] or self.texture.size[1] < size[1]:
             if self.texture is not None:
                 self.texture.release()
-            capacity = (max(size[0], 64), max(size[1], 32))
-            self.texture = self.ctx.texture(capacity, 4)
+            self.texture = self.ctx.texture((max(size[0], 64), max(size[1], 32)), 4)
             self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
         canvas = Image.new("RGBA", self.texture.size, (0, 0, 0, 0))
         canvas.paste(image, (0, 0))

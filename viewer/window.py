@@ -8,13 +8,32 @@ the window is never blank while Numba compiles.
 
 from __future__ import annotations
 
+import ctypes
 import textwrap
 import time
 
 import moderngl
+import numpy as np
+from PIL import Image
 
-from .app import COMPILE_NOTICE, Viewer, read_image
+from .app import COMPILE_NOTICE, Viewer
 from .record import Recorder
+
+
+def read_window(_framebuffer, size: tuple[int, int]) -> Image.Image:
+    """The window's back buffer as an RGB image, read through pyglet's GL bindings.
+
+    (ModernGL's ``Framebuffer.read`` selects a colour attachment, which the default framebuffer
+    has not: the pixels come back right but GL_INVALID_OPERATION is left for pyglet to trip on.)
+    """
+    from pyglet import gl
+
+    width, height = size
+    pixels = np.empty((height, width, 3), dtype=np.uint8)
+    gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+    gl.glReadPixels(0, 0, width, height, gl.GL_RGB, gl.GL_UNSIGNED_BYTE,
+                    pixels.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)))
+    return Image.fromarray(pixels[::-1])
 
 
 def run_window(scene_name: str, size: tuple[int, int], scene_options: dict, record: str | None = None) -> None:
@@ -28,6 +47,7 @@ def run_window(scene_name: str, size: tuple[int, int], scene_options: dict, reco
     window = pyglet.window.Window(*size, caption="physim viewer", resizable=True, vsync=True, config=config)
     ctx = moderngl.create_context()
     viewer = Viewer(ctx, scene_options)
+    viewer.frame_reader = read_window
     recorder = Recorder(record, window.get_framebuffer_size()) if record else None
     clock = {"last": time.perf_counter(), "loaded": False}
     names = {key._1: "1", key._2: "2", key._3: "3", key.R: "r", key.SPACE: "space", key.P: "p",
@@ -44,7 +64,7 @@ def run_window(scene_name: str, size: tuple[int, int], scene_options: dict, reco
 
     @window.event
     def on_draw():
-        screen = ctx.detect_framebuffer()
+        screen = ctx.screen
         if not clock["loaded"]:
             viewer.render_message(screen, framebuffer_size(), textwrap.fill(COMPILE_NOTICE, 60))
             return
@@ -53,7 +73,7 @@ def run_window(scene_name: str, size: tuple[int, int], scene_options: dict, reco
         clock["last"] = now
         viewer.render(screen, framebuffer_size())
         if recorder is not None:
-            recorder.add(read_image(screen, framebuffer_size()))
+            recorder.add(read_window(screen, framebuffer_size()))
 
     @window.event
     def on_key_press(symbol, modifiers):
