@@ -591,17 +591,21 @@ def _bounds(positions, chunk_bounds):
 
 
 @numba.njit(parallel=True, cache=True)
-def _gather_partners(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
-                     sorted_ids, sorted_keys, counts, buffer, offsets, partners):
-    """Lay all partners out in slot order: copy the buffered ones, scan crowded slots again."""
+def _gather_rows(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start, sorted_ids,
+                 sorted_keys, counts, buffer, offsets, rows):
+    """Lay the pairs out in slot order as rows (min id, max id); crowded slots are scanned again."""
     capacity = buffer.shape[0] // max(sorted_positions.shape[0], 1)
     for s in prange(sorted_positions.shape[0]):
-        if counts[s] <= capacity:
-            for m in range(counts[s]):
-                partners[offsets[s] + m] = buffer[s * capacity + m]
-        else:
+        source, start = buffer, s * capacity
+        if counts[s] > capacity:  # the overflow partners go to column 1 first, then get sorted out
             _slot_partners(s, sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
-                           sorted_ids, sorted_keys, partners, offsets[s], counts[s])
+                           sorted_ids, sorted_keys, rows[:, 1], offsets[s], counts[s])
+            source, start = rows[:, 1], offsets[s]
+        a = sorted_ids[s]
+        for m in range(counts[s]):
+            b = source[start + m]
+            rows[offsets[s] + m, 0] = min(a, b)
+            rows[offsets[s] + m, 1] = max(a, b)
 
 
 @numba.njit(cache=True)
@@ -614,56 +618,77 @@ def _exclusive_prefix_sum(counts, offsets):
     return total
 
 
-@numba.njit(parallel=True, cache=True)
-def _assemble_rows(sorted_ids, counts, partners, row_start, out):
-    """Counting-sort the pairs (min id, max id) by their first id into ``out`` (M, 2).
+#: Bits per pass of the radix sort of the pair rows (2^10 counters stay in L1 cache).
+RADIX_BITS = 10
 
-    ``SORT_CHUNKS`` fixed ranges of first ids are sorted in parallel, each reading every pair and
-    keeping its own: no two chunks write the same counter or row.
+
+@numba.njit(parallel=True, cache=True)
+def _radix_pass(source, target, shift, chunk_counts):
+    """One stable pass of the row sort on digit ``(first >> shift) & (2^RADIX_BITS - 1)``.
+
+    Fixed chunks of rows count digits in their own row of ``chunk_counts`` (K, 2^RADIX_BITS) and
+    scatter in parallel, chunk k's rows of a digit after chunk k-1's: the serial stable order.
     """
-    n = sorted_ids.shape[0]
-    row_start[:] = 0
-    for k in prange(SORT_CHUNKS):
-        low, high = k * n // SORT_CHUNKS, (k + 1) * n // SORT_CHUNKS
-        pair = 0
-        for s in range(n):
-            a = sorted_ids[s]
-            for _ in range(counts[s]):
-                first = min(a, partners[pair])
-                pair += 1
-                if low <= first < high:
-                    row_start[first + 1] += 1
-    for i in range(n):
-        row_start[i + 1] += row_start[i]
-    for k in prange(SORT_CHUNKS):
-        low, high = k * n // SORT_CHUNKS, (k + 1) * n // SORT_CHUNKS
-        pair = 0
-        for s in range(n):  # row_start[first] runs ahead as rows land; shifted back below
-            a = sorted_ids[s]
-            for _ in range(counts[s]):
-                b = partners[pair]
-                pair += 1
-                first = min(a, b)
-                if low <= first < high:
-                    out[row_start[first], 0] = first
-                    out[row_start[first], 1] = max(a, b)
-                    row_start[first] += 1
-    for i in range(n, 0, -1):
-        row_start[i] = row_start[i - 1]
-    row_start[0] = 0
+    m_rows, chunks = source.shape[0], chunk_counts.shape[0]
+    mask = chunk_counts.shape[1] - 1
+    for k in prange(chunks):
+        row = chunk_counts[k]
+        row[:] = 0
+        for m in range(k * m_rows // chunks, (k + 1) * m_rows // chunks):
+            row[(source[m, 0] >> shift) & mask] += 1
+    total = 0
+    for digit in range(mask + 1):
+        for k in range(chunks):
+            count = chunk_counts[k, digit]
+            chunk_counts[k, digit] = total
+            total += count
+    for k in prange(chunks):
+        row = chunk_counts[k]
+        for m in range(k * m_rows // chunks, (k + 1) * m_rows // chunks):
+            digit = (source[m, 0] >> shift) & mask
+            target[row[digit], 0] = source[m, 0]
+            target[row[digit], 1] = source[m, 1]
+            row[digit] += 1
 
 
 @numba.njit(parallel=True, cache=True)
-def _sort_segments(out, row_start):
-    """Insertion-sort column 1 inside each first-id segment (segments hold a few rows)."""
-    for i in prange(row_start.shape[0] - 1):
-        for m in range(row_start[i] + 1, row_start[i + 1]):
-            value = out[m, 1]
-            k = m - 1
-            while k >= row_start[i] and out[k, 1] > value:
-                out[k + 1, 1] = out[k, 1]
-                k -= 1
-            out[k + 1, 1] = value
+def _sort_seconds(rows, chunks):
+    """Insertion-sort the second ids inside each run of equal first ids (runs are a few rows);
+    fixed chunks of rows, each starting at a run boundary, run in parallel."""
+    m_rows = rows.shape[0]
+    for k in prange(chunks):
+        start, end = k * m_rows // chunks, (k + 1) * m_rows // chunks
+        while 0 < start < m_rows and rows[start, 0] == rows[start - 1, 0]:
+            start += 1  # the run that straddles the boundary belongs to the previous chunk
+        while 0 < end < m_rows and rows[end, 0] == rows[end - 1, 0]:
+            end += 1
+        for m in range(start + 1, end):
+            first, second = rows[m, 0], rows[m, 1]
+            j = m - 1
+            while j >= start and rows[j, 0] == first and rows[j, 1] > second:
+                rows[j + 1, 1] = rows[j, 1]
+                j -= 1
+            rows[j + 1, 1] = second
+
+
+def _sort_rows(rows: np.ndarray, n_particles: int) -> np.ndarray:
+    """Sort pair rows (first < n_particles) lexicographically; returns the sorted array.
+
+    LSD radix sort on the first id, ``RADIX_BITS`` per pass: a pass reads the rows in order and
+    appends them to 2^RADIX_BITS buckets, so its writes stream (a counting sort on the whole id
+    would scatter every row to a random place in memory).  Stable, so the rows of one first id
+    keep their scan order; ``_sort_seconds`` then orders their second ids.
+    """
+    n_particles = max(n_particles, 1)
+    spare = np.empty_like(rows)
+    chunk_counts = np.empty((SORT_CHUNKS, 1 << RADIX_BITS), dtype=np.int64)
+    shift = 0
+    while shift == 0 or (n_particles - 1) >> shift:
+        _radix_pass(rows, spare, shift, chunk_counts)
+        rows, spare = spare, rows
+        shift += RADIX_BITS
+    _sort_seconds(rows, SORT_CHUNKS)
+    return rows
 
 
 def fitted_grid(positions, cell_size: float) -> UniformGrid:
@@ -722,13 +747,9 @@ def grid_pairs(grid: UniformGrid, radius: float) -> np.ndarray:
     if n:
         (_scan_pairs_dense if grid.dense else _scan_pairs_hashed)(*scan)
     offsets = np.empty(n, dtype=np.int64)
-    partners = np.empty(_exclusive_prefix_sum(counts, offsets), dtype=np.int64)
-    _gather_partners(*scan, offsets, partners)
-    result = np.empty((partners.shape[0], 2), dtype=np.int64)
-    row_start = np.empty(n + 1, dtype=np.int64)
-    _assemble_rows(grid.sorted_ids, counts, partners, row_start, result)
-    _sort_segments(result, row_start)
-    return result
+    rows = np.empty((_exclusive_prefix_sum(counts, offsets), 2), dtype=np.int64)
+    _gather_rows(*scan, offsets, rows)
+    return _sort_rows(rows, n)
 
 
 def pairs(positions, radius: float) -> np.ndarray:

@@ -254,3 +254,14 @@ def test_same_output_for_one_and_two_threads():
         digests.append(done.stdout.split())
     assert digests[0] == digests[1]
     assert int(digests[0][1]) > 1000
+
+
+def test_grid_pairs_on_a_callers_grid_with_points_outside_the_box():
+    rng = np.random.default_rng(10)
+    positions = rng.random((1200, 3)) * 3.0 - 1.0  # a third of the points outside the [0, 1]^3 box
+    box = grid.UniformGrid(0.1001, origin=(0, 0, 0), dims=(10, 10, 10)).build(positions)
+    np.testing.assert_array_equal(grid.grid_pairs(box, 0.1), brute_pairs(positions, 0.1))
+    hashed = grid.UniformGrid(0.1001).build(positions)
+    np.testing.assert_array_equal(grid.grid_pairs(hashed, 0.1), brute_pairs(positions, 0.1))
+    with pytest.raises(ConfigError, match="radius must be <="):
+        grid.grid_pairs(box, 0.1001)
