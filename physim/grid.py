@@ -67,16 +67,20 @@ Cache locality: ``grid.sorted_ids`` is also the permutation that orders particle
 ``permute(source, order, out)`` gathers any per-particle array into that order and
 ``inverse_permutation(order, out)`` gives the permutation that undoes it.
 
-``pairs(positions, radius)`` builds a grid over the points' bounding box (dense when its cell
-table is at most a few times N, hashed otherwise), copies the positions into cell order and
-scans a half stencil (own cell after the particle + 13 forward cells), so each pair is tested
-once: count pairs per slot in parallel, prefix-sum, fill in parallel, then counting-sort the
-rows by their first index.  Every stage writes only its own slots, so the output is identical for
-any thread count.
+``pairs(positions, radius)`` is ``fitted_grid`` (a grid over the points' bounding box, dense when
+its cell table is at most a few times N, hashed otherwise; built) followed by ``grid_pairs``
+(which also works on a caller's grid): a half-stencil scan in cell order (own cell after the
+particle + the forward cells) tests each pair once, counting and buffering partners per slot in
+parallel; a prefix sum gives every slot its output rows; a stable radix sort on the first id
+(fixed chunks in parallel) and a per-id insertion sort order the rows.  Every stage writes only
+its own slots, so the output is identical for any thread count.  Below ``PARALLEL_THRESHOLD``
+particles the kernels run on one thread.  The equations and the reasoning are in
+docs/physics/collision.md.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 
@@ -99,6 +103,10 @@ SORT_CHUNKS = 2
 #: Largest cell coordinate (cells from the origin) a grid accepts, 2^40.
 MAX_CELL_COORDINATE = float(2**40)
 
+#: Below this many particles the grid's kernels run on one thread: on 2 cores, waking the second
+#: thread costs more than it saves (and far more on a loaded machine).
+PARALLEL_THRESHOLD = 20_000
+
 _KEY_BITS = 21
 _KEY_MASK = (1 << _KEY_BITS) - 1
 _HASH_MULTIPLIER = -7046029254386353131  # 0x9E3779B97F4A7C15 (Fibonacci hashing) as int64
@@ -119,6 +127,20 @@ def _check_memory(name: str, entries: int, detail: str) -> None:
         raise ConfigError(f"{name}: the cell table would need {needed / 2**30:.3g} GiB "
                           f"({detail}), more than the {limit / 2**30:.3g} GiB allowed "
                           "(half the physical memory); use a larger cell size or fewer cells")
+
+
+@contextlib.contextmanager
+def _threads_for(n: int):
+    """Run the enclosed kernels on one thread when ``n < PARALLEL_THRESHOLD``."""
+    if n >= PARALLEL_THRESHOLD:
+        yield
+        return
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -426,16 +448,17 @@ class UniformGrid:
             positions = _validate.points("positions", positions)
         positions = np.ascontiguousarray(positions)
         self._resize(positions.shape[0])
-        if self.dense:
-            bad = _dense_cells(positions, self.origin, self.inv_cell, self.dims, MAX_CELL_COORDINATE,
-                               self.cell_of)
-        else:
-            bad = _hashed_cells(positions, self.origin, self.inv_cell, self.table_mask, MAX_CELL_COORDINATE,
-                                self.cell_of, self._keys)
-        if bad:
-            _raise_bad_positions(positions, self.origin, self.inv_cell)
-        _counting_sort(self.cell_of, positions, self._keys, self.cell_start, self._chunk_start,
-                       self.sorted_ids, self.sorted_positions, self.sorted_keys)
+        with _threads_for(positions.shape[0]):
+            if self.dense:
+                bad = _dense_cells(positions, self.origin, self.inv_cell, self.dims, MAX_CELL_COORDINATE,
+                                   self.cell_of)
+            else:
+                bad = _hashed_cells(positions, self.origin, self.inv_cell, self.table_mask, MAX_CELL_COORDINATE,
+                                    self.cell_of, self._keys)
+            if bad:
+                _raise_bad_positions(positions, self.origin, self.inv_cell)
+            _counting_sort(self.cell_of, positions, self._keys, self.cell_start, self._chunk_start,
+                           self.sorted_ids, self.sorted_positions, self.sorted_keys)
         return self
 
     def inverse_order(self, out: np.ndarray | None = None) -> np.ndarray:
@@ -705,9 +728,10 @@ def fitted_grid(positions, cell_size: float) -> UniformGrid:
     positions = _checked_positions(positions)
     cell_size = _validate.positive("cell_size", cell_size)
     chunk_bounds = np.empty((16, 6))
-    if positions.shape[0] == 0 or _bounds(positions, chunk_bounds):
-        _validate.points("positions", positions)  # raises, naming the first bad row
-        chunk_bounds[:] = 0.0
+    with _threads_for(positions.shape[0]):
+        if positions.shape[0] == 0 or _bounds(positions, chunk_bounds):
+            _validate.points("positions", positions)  # raises, naming the first bad row
+            chunk_bounds[:] = 0.0
     low, high = chunk_bounds[:, :3].min(axis=0), chunk_bounds[:, 3:].max(axis=0)
     spans = (high - low) / cell_size
     if spans.max() >= MAX_CELL_COORDINATE:
@@ -744,12 +768,13 @@ def grid_pairs(grid: UniformGrid, radius: float) -> np.ndarray:
     buffer = np.empty(n * PAIR_BUFFER, dtype=np.int64)
     scan = (grid.sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
             grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys, counts, buffer)
-    if n:
-        (_scan_pairs_dense if grid.dense else _scan_pairs_hashed)(*scan)
-    offsets = np.empty(n, dtype=np.int64)
-    rows = np.empty((_exclusive_prefix_sum(counts, offsets), 2), dtype=np.int64)
-    _gather_rows(*scan, offsets, rows)
-    return _sort_rows(rows, n)
+    with _threads_for(n):
+        if n:
+            (_scan_pairs_dense if grid.dense else _scan_pairs_hashed)(*scan)
+        offsets = np.empty(n, dtype=np.int64)
+        rows = np.empty((_exclusive_prefix_sum(counts, offsets), 2), dtype=np.int64)
+        _gather_rows(*scan, offsets, rows)
+        return _sort_rows(rows, n)
 
 
 def pairs(positions, radius: float) -> np.ndarray:
@@ -808,5 +833,6 @@ def query(positions, point, radius: float) -> np.ndarray:
     point = _validate.vector("point", point)
     radius = _validate.positive("radius", radius)
     inside = np.empty(positions.shape[0], dtype=np.bool_)
-    _within(positions.astype(np.float64, copy=False), point[0], point[1], point[2], radius * radius, inside)
+    with _threads_for(positions.shape[0]):
+        _within(positions.astype(np.float64, copy=False), point[0], point[1], point[2], radius * radius, inside)
     return np.flatnonzero(inside).astype(np.int64)
