@@ -139,7 +139,8 @@ def test_float32_state_stays_float32(method):
                                 1000, args=problem.args)
     x64, v64 = physim.integrate(method, x0, v0, problem.accel, 1e-3, 1000, args=problem.args)
     assert x32.dtype == np.float32 and v32.dtype == np.float32
-    assert np.allclose(x32, x64, atol=2e-4) and np.allclose(v32, v64, atol=2e-4)  # float32 rounding only
+    # float32 rounding only (measured <= 1.5e-6; the two-term Verlet x_{n-1} form was off by 2e-3)
+    assert np.allclose(x32, x64, rtol=0, atol=1e-5) and np.allclose(v32, v64, rtol=0, atol=1e-5)
 
 
 def test_coefficients_are_in_the_state_dtype():
