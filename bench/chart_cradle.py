@@ -1,13 +1,14 @@
 """Work-precision of the cradle's integrators -> docs/img/cradle_accuracy.png.
 
 For every method of physim.integrators and substeps per 1/60 s step swept, a 5-ball cradle with
-one ball lifted 30 degrees runs for 100 impacts (about 180 s simulated).  Two panels, one curve per
-integrator: cost per 1/60 s step (median wall-clock us on this machine, including the ~20 us of
-Python a scene step spends in validation, backup and divergence checks) against the relative total-energy
-error after 100 impacts, and against the largest angle any of the three middle balls (which an
-ideal cradle never moves) reached.  "rk4" is the scene's fused cached kernel; the others run
-through physim.integrators' generic kernels.  A run whose energy blew up (SimulationDiverged) is
-left out of its curve.
+one ball lifted 30 degrees runs for 100 impacts (about 180 s simulated).  Two panels, one curve
+per integrator: cost per 1/60 s step (median wall-clock us on this machine, including the ~20 us
+of Python a scene step spends on validation, backup and divergence checks) against the relative
+total-energy error after 100 impacts, and against the largest angle any of the three middle balls
+(which an ideal cradle never moves) reached.  "rk4" is the scene's fused cached kernel; the
+others run through physim.integrators' generic kernels, sequenced from Python per substep (~10 us
+each here), so their cost includes that overhead.  A run whose energy blew up
+(SimulationDiverged) is left out of its curve.
 
 Run: ``NUMBA_NUM_THREADS=2 python -m bench.chart_cradle [--quick]``
 """
@@ -22,6 +23,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
@@ -87,10 +89,14 @@ def main(quick: bool = False) -> Path:
     right.set_ylabel("largest angle of a middle ball (degrees)")
     right.set_title("balls that should stay still")
     for axis in (left, right):
+        axis.xaxis.set_major_locator(FixedLocator([10, 20, 50, 100, 200, 500, 1000]))
+        axis.xaxis.set_major_formatter(ScalarFormatter())
+        axis.xaxis.set_minor_formatter(NullFormatter())
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=8)
-    figure.suptitle(f"Newton's cradle, 5 balls, 1 lifted 30 deg, {impacts} impacts; a diverged run would be left out"
-                    + (" (quick run)" if quick else ""))
+    figure.suptitle(f"Newton's cradle, 5 balls, 1 lifted 30 deg, {impacts} impacts"
+                    + (" (quick run)" if quick else "") + "\nrk4: fused cached kernel; the others: "
+                    "physim.integrators kernels sequenced from Python per substep; diverged runs left out")
     OUTPUT.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(OUTPUT, dpi=120)
     plt.close(figure)

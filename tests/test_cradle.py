@@ -275,6 +275,12 @@ def test_rebuild_from_params_with_another_lift():
     assert rebuilt.params == {**scene.params, "lifted": 3}
     assert np.array_equal(rebuilt.angles, np.radians([-30.0, -30.0, -30.0, 0.0, 0.0]))
     assert np.array_equal(rebuilt.model.masses, scene.model.masses)
+    for _ in range(100):
+        rebuilt.step(FRAME)
+    assert rebuilt.state.impacts[0] == 1
+    rebuilt.reset()
+    assert rebuilt.time == 0.0 and rebuilt.state.impacts[0] == 0
+    assert np.array_equal(rebuilt.angles, np.radians([-30.0, -30.0, -30.0, 0.0, 0.0]))
 
 
 _DIGEST_SCRIPT = """

@@ -1,6 +1,6 @@
 """Newton's cradle: k balls in, k balls out, energy kept.
 
-Model: each ball is a pendulum with one angle in the swing plane (x up-right, y up)::
+Model: each ball is a pendulum with one angle in the swing plane (x along the row, y up)::
 
         pivot_i = (P_i, H, 0)          P_i = (i - (N-1)/2) * pivot_spacing
            |\\
@@ -17,7 +17,8 @@ in time* plus *sequential pairwise exchange along touching chains*.  Each subste
 1. resolves every touching, approaching neighbour pair at the current time (see below);
 2. integrates all balls freely over the rest of the substep into trial arrays;
 3. finds the earliest time at which a separated pair closes its gap (bisection on the cubic
-   Hermite interpolant of each ball's angle over the trial, no tunnelling, no overlap);
+   Hermite interpolant of each ball's angle over the trial; only a graze that opens and closes
+   within one substep, an overlap of order a h^2, could go unseen);
 4. if there is one, integrates everything only up to that time and goes back to 1 (the pair is
    now touching); otherwise the trial becomes the state.
 
@@ -38,19 +39,20 @@ changes velocities only, and with e = 1 it keeps kinetic energy exactly.
 ``contact="hertz"`` replaces the impulses by a force k delta^(3/2) between overlapping
 neighbours (Hertz's law for two steel spheres, k = 4/3 E* sqrt(r/2)); real balls are not rigid,
 so the wave disperses and the other balls move a little, as in a real cradle.  The contact lasts
-~1e-4 s, hence the default of 2000 substeps per 1/60 s step.  It is elastic (``restitution``
+~2e-4 s, hence the default of 2000 substeps per 1/60 s step.  It is elastic (``restitution``
 must be 1).
 
 Integrators: the default ``integrator="rk4"`` uses this module's own fused RK4 kernel on the
 angle arrays, compiled with ``cache=True``.  physim.integrators' generic kernels take the force
-law as a function argument, which Numba cannot cache, so they would cost ~0.5-1 s of compilation
-in every process that opens a cradle; the viewer wants a warm start well under 3 s, so the
-default path must come from the on-disk cache.  The fused kernel is the same RK4 tableau in the
-same arithmetic order (a test checks it agrees with ``physim.integrators`` to rounding).  Any
-other method of :data:`physim.integrators.METHODS` runs through the generic kernels (compiled
-once per process) for accuracy comparisons; their history (Verlet's x_{n-1}, AB2's f_{n-1}) is
-restarted after every impulse and whenever the step length changes, since it is invalid across
-a velocity jump.
+law as a function argument, which Numba cannot cache, so they would cost ~1-6 s of compilation
+(measured on this shared 2-core machine) in every process that opens a cradle; the viewer wants
+a warm start well under 3 s, so the default path must come from the on-disk cache (measured:
+~0.3-0.6 s from import to the first step).  The fused kernel is the same RK4 tableau in the same
+arithmetic order (a test checks it agrees with ``physim.integrators`` to rounding).  Any other
+method of :data:`physim.integrators.METHODS` runs through the generic kernels for accuracy
+comparisons, sequenced from Python per substep and event; their history (Verlet's x_{n-1},
+AB2's f_{n-1}) is restarted after every impulse and whenever the step length changes, since it
+is invalid across a velocity jump.
 
 All kernels are serial: one ball's work is a handful of flops, so 10,000 balls take well under
 a millisecond per substep on one core, and the event loop is inherently sequential.  Results are
@@ -169,9 +171,10 @@ def _resolve_contacts(theta, omega, forced_pair, pivots, length, contact_distanc
 
     A pair (i, i+1) takes part when its gap is below ``touch_tolerance`` (or it is
     ``forced_pair``, the pair whose contact event was just reached) and its normal velocity
-    v_n < -``resolve_speed``.  Impulse along n: J = -(1+e) v_n / w, w = (n.t_i)^2/m_i + (n.t_j)^2/m_j with t the
-    ball's unit tangent (the rod takes the rest).  Returns True if some pair approached faster
-    than ``impact_speed`` (m/s): an impact, not rounding.
+    v_n < -``resolve_speed``.  Impulse along n: J = -(1+e) v_n / w with
+    w = (n.t_i)^2/m_i + (n.t_j)^2/m_j and t the ball's unit tangent (the rod takes the rest).
+    Returns True if some pair approached faster than ``impact_speed`` (m/s): an impact, not
+    rounding.
     """
     n = theta.shape[0]
     impact = False
@@ -284,55 +287,64 @@ def _fill_coefficients(c, h):
     c[4] = 1.5 * h
 
 
-@numba.njit
-def _generic_flight(method_step, accel, force_args, x, v, h, c, history, history_count, history_step):
-    """One step of a physim.integrators kernel over the (N, 3) view of the angles."""
+def _generic_flight(kernel, force_args, x, v, h, c, history, history_count, history_step):
+    """One step of a physim.integrators kernel over the (N, 3) form of the angles."""
     if history_step[0] != h:  # multistep history belongs to another step length
         history_count[0] = 0
         history_step[0] = h
     _fill_coefficients(c, h)
-    method_step(accel, force_args, x, v, 0.0, c, history, history_count)
+    kernel(_generic_accel, force_args, x, v, 0.0, c, history, history_count)
 
 
-@numba.njit
-def _advance_generic(method_step, accel, theta, omega, impacts, dt, substeps, x, v, trial_x, trial_v,
-                        c, history, history_count, history_step, trial_history, trial_count,
-                        force_args, use_impulses, pivots, length, contact_distance, inverse_mass,
-                        restitution, touch_tolerance, resolve_speed, impact_speed, max_events):
-    """The event loop of :func:`_advance_rk4` with a physim.integrators method (not cacheable)."""
-    h = dt / substeps
-    x[:, 0] = theta
-    v[:, 0] = omega
-    for _ in range(substeps):
-        if not use_impulses:
-            _generic_flight(method_step, accel, force_args, x, v, h, c, history, history_count, history_step)
+def _advance_generic(model: CradleModel, state: CradleState, dt: float, scratch: CradleScratch) -> None:
+    """The event loop of :func:`_advance_rk4` with a physim.integrators method.
+
+    Python sequences the kernels here (per substep and contact event, never per ball): a
+    compiled loop that takes the integrator kernel as an argument cannot be cached, and
+    compiling it with everything it calls took ~20 s on a loaded 2-core machine, against
+    ~3 s for the integrator kernel alone.  This path serves accuracy comparisons; the default
+    rk4 path is the compiled :func:`_advance_rk4`.
+    """
+    kernel = _integrators.METHODS[model.integrator].kernel(state.angles.shape[0])
+    x, v, trial_x, trial_v = scratch.x, scratch.v, scratch.trial_x, scratch.trial_v
+    theta, omega, trial_theta, trial_omega = x[:, 0], v[:, 0], trial_x[:, 0], trial_v[:, 0]
+    history, count = state.history, state.history_count
+    trial_history, trial_count = scratch.trial_history, scratch.trial_count
+    c = scratch.coefficients
+    contact_distance = 2.0 * model.radius
+    theta[:] = state.angles
+    omega[:] = state.angular_velocities
+    h = dt / model.substeps
+    for _ in range(model.substeps):
+        if model.contact != "impulse":
+            _generic_flight(kernel, model.force_args, x, v, h, c, history, count, state.history_step)
             continue
         remaining = h
         forced = -1
-        for event in range(max_events + 1):
-            if _resolve_contacts(x[:, 0], v[:, 0], forced, pivots, length, contact_distance, inverse_mass,
-                                 restitution, touch_tolerance, resolve_speed, impact_speed):
-                impacts[0] += 1
-                history_count[0] = 0  # velocities jumped: the history is void
-            trial_x[:] = x
-            trial_v[:] = v
-            trial_history[:] = history
-            trial_count[0] = history_count[0]
-            _generic_flight(method_step, accel, force_args, trial_x, trial_v, remaining, c, trial_history,
-                            trial_count, history_step)
-            time, forced = _earliest_contact(x[:, 0], v[:, 0], trial_x[:, 0], trial_v[:, 0], remaining,
-                                             pivots, length, contact_distance, touch_tolerance)
-            if forced < 0 or event == max_events:
-                x[:] = trial_x
-                v[:] = trial_v
-                history[:] = trial_history
-                history_count[0] = trial_count[0]
+        for event in range(model.max_events + 1):
+            if _resolve_contacts(theta, omega, forced, model.pivots, model.length, contact_distance,
+                                 model.inverse_mass, model.restitution, model.touch_tolerance,
+                                 model.resolve_speed, model.impact_speed):
+                state.impacts[0] += 1
+                count[0] = 0  # velocities jumped: the history is void
+            np.copyto(trial_x, x)
+            np.copyto(trial_v, v)
+            np.copyto(trial_history, history)
+            trial_count[0] = count[0]
+            _generic_flight(kernel, model.force_args, trial_x, trial_v, remaining, c, trial_history,
+                            trial_count, state.history_step)
+            time, forced = _earliest_contact(theta, omega, trial_theta, trial_omega, remaining, model.pivots,
+                                             model.length, contact_distance, model.touch_tolerance)
+            if forced < 0 or event == model.max_events:
+                np.copyto(x, trial_x)
+                np.copyto(v, trial_v)
+                np.copyto(history, trial_history)
+                count[0] = trial_count[0]
                 break
-            _generic_flight(method_step, accel, force_args, x, v, time, c, history, history_count, history_step)
+            _generic_flight(kernel, model.force_args, x, v, time, c, history, count, state.history_step)
             remaining -= time
-    theta[:] = x[:, 0]
-    omega[:] = v[:, 0]
-
+    state.angles[:] = theta
+    state.angular_velocities[:] = omega
 
 
 @numba.njit(cache=True)
@@ -476,21 +488,14 @@ def make_scratch(model: CradleModel) -> CradleScratch:
 
 def step(model: CradleModel, state: CradleState, dt: float, scratch: CradleScratch) -> None:
     """Advance ``state`` in place by ``dt`` seconds in ``model.substeps`` substeps."""
-    contact_args = (model.pivots, model.length, 2.0 * model.radius, model.inverse_mass, model.restitution,
-                    model.touch_tolerance, model.resolve_speed, model.impact_speed, model.max_events)
-    use_impulses = model.contact == "impulse"
     if model.integrator == "rk4":
         _advance_rk4(state.angles, state.angular_velocities, state.impacts, dt, model.substeps,
                      scratch.trial_angles, scratch.trial_velocities, scratch.stages, model.force_args,
-                     use_impulses, *contact_args)
+                     model.contact == "impulse", model.pivots, model.length, 2.0 * model.radius,
+                     model.inverse_mass, model.restitution, model.touch_tolerance, model.resolve_speed,
+                     model.impact_speed, model.max_events)
     else:
-        method = _integrators.METHODS[model.integrator]
-        n = state.angles.shape[0]
-        _advance_generic(method.kernel(n), _generic_accel, state.angles, state.angular_velocities,
-                         state.impacts, dt, model.substeps, scratch.x, scratch.v, scratch.trial_x,
-                         scratch.trial_v, scratch.coefficients, state.history, state.history_count,
-                         state.history_step, scratch.trial_history, scratch.trial_count, model.force_args,
-                         use_impulses, *contact_args)
+        _advance_generic(model, state, dt, scratch)
 
 
 def hertz_stiffness(radius: float, youngs_modulus: float, poisson_ratio: float) -> float:
