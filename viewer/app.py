@@ -7,9 +7,10 @@ named keys (:meth:`Viewer.key`) and mouse events, and ask it to draw into a fram
 (``viewer.headless``) are both thin wrappers, so tests drive exactly what a user drives.
 
 Picking (Ctrl + left drag) pulls the item under the cursor towards the cursor ray with a
-critically damped spring: before every physics step the picked row of ``scene.velocities`` gets
-``dv = dt * (omega^2 (target - x) - 2 omega v)`` (omega = 12 rad/s), which the position-based
-scenes carry through their prediction step like any other velocity.
+critically damped spring: before every physics step the picked item gets
+``dv = dt * (omega^2 (target - x) - 2 omega v)`` (omega = 12 rad/s) through its scene's state
+arrays (:func:`pull_item`), which the position-based scenes carry through their prediction step
+like any other velocity.
 """
 
 from __future__ import annotations
@@ -37,18 +38,22 @@ COMPILE_NOTICE = ("Building the scene. The first run compiles physim's Numba ker
                   "later runs load them from the cache.")
 PICK_OMEGA = 12.0  # rad/s: the picking spring's natural frequency
 
-HELP = """\
-Controls
-  left drag          orbit            right drag     pan
-  scroll             zoom             F              frame the scene
-  Ctrl + left drag   grab and pull a particle, ball or cloth vertex
-  1 / 2 / 3          granular / cradle / cloth
-  R                  reset the scene
-  Space or P         pause / resume
-  N or .             single step (while paused)
-  + / -              change the scene's main parameter
-  S                  screenshot (PNG)
-  H                  this help"""
+HELP = "\n".join("\t".join(row) for row in (
+    ("Controls", ""),
+    ("left drag", "orbit"),
+    ("right drag", "pan"),
+    ("scroll", "zoom"),
+    ("F", "frame the scene"),
+    ("Ctrl + left drag", "grab and pull a particle, ball or cloth vertex"),
+    ("1 / 2 / 3", "granular / cradle / cloth"),
+    ("R", "reset the scene"),
+    ("Space or P", "pause / resume"),
+    ("N or .", "single step (while paused)"),
+    ("+ / -", "change the scene's main parameter"),
+    ("S", "screenshot (PNG)"),
+    ("H", "this help"),
+    ("Esc", "quit"),
+))
 
 
 # --- the main parameter of each scene (the +/- keys) ------------------------------------------
@@ -85,6 +90,21 @@ PARAMETERS = {
     "cradle": MainParameter("lifted balls", lambda s: str(s.params["lifted"]), _change_lifted),
     "cloth": MainParameter("wind", lambda s: f"{float(np.linalg.norm(s.wind)):.2f} m/s", _change_wind),
 }
+
+
+def pull_item(scene, index: int, velocity_change: np.ndarray) -> None:
+    """Add ``velocity_change`` (3,) m/s to item ``index`` through the scene's state arrays.
+
+    Particle scenes (granular, cloth) expose ``velocities`` as a view of their state.  The
+    cradle's state is pendulum angles (its ``velocities`` are recomputed): there the change is
+    projected on the swing direction t = (cos theta, sin theta, 0), so omega += (dv . t) / L.
+    """
+    if hasattr(scene, "angular_velocities"):
+        theta = float(scene.angles[index])
+        tangent = np.array([np.cos(theta), np.sin(theta), 0.0])
+        scene.angular_velocities[index] += float(velocity_change @ tangent) / scene.model.length
+    else:
+        scene.velocities[index] += velocity_change
 
 
 def default_factory(name: str) -> Callable[..., object]:
@@ -135,6 +155,11 @@ class Viewer:
         self.physics_ms = 0.0
         self.render_ms = 0.0
         self.alpha = 0.0
+        self.aspect = 16 / 9  # of the last frame drawn (for F)
+        self._hud_refreshed = -1.0
+        self.screenshot_requested = False
+        #: Reads a drawn frame as an image; the window replaces it (see viewer.window).
+        self.frame_reader: Callable[[moderngl.Framebuffer, tuple[int, int]], Image.Image] = read_image
         self.last_frame: tuple[moderngl.Framebuffer, tuple[int, int]] | None = None
 
     # --- scenes ---------------------------------------------------------------------------
@@ -152,7 +177,7 @@ class Viewer:
         self.current = snapshot(scene.draw())
         self.previous = self.current
         self.renderer.clear_batches()
-        self.renderer.set_ground(*self.current.bounds())
+        self.renderer.place_ground(self.current)
         self.stepper.reset()
         self.grab = None
         self.alpha = 0.0
@@ -165,7 +190,7 @@ class Viewer:
 
     def frame_scene(self) -> None:
         """Point the camera at everything the scene draws."""
-        self.camera.frame(*self.current.bounds())
+        self.camera.frame(*self.current.bounds(), aspect=self.aspect)
 
     def change_parameter(self, direction: int) -> None:
         """+1 / -1: change the scene's main parameter (see :data:`PARAMETERS`)."""
@@ -213,6 +238,7 @@ class Viewer:
     # --- input ------------------------------------------------------------------------------
     def key(self, name: str) -> None:
         """Handle a key by name: '1'..'3', 'r', 'space', 'p', 'n', '.', 'h', '+', '-', 's', 'f'."""
+        self._hud_refreshed = -1.0  # show the key's effect in the next frame
         if name in SCENE_KEYS:
             self.load_scene(SCENE_KEYS[name])
         elif name == "r":
@@ -228,7 +254,7 @@ class Viewer:
         elif name in ("+", "-"):
             self.change_parameter(+1 if name == "+" else -1)
         elif name == "s":
-            self.status = f"saved {self.screenshot()}"
+            self.screenshot_requested = True  # taken right after the next frame is drawn
         elif name == "f":
             self.frame_scene()
 
@@ -276,8 +302,8 @@ class Viewer:
         index = self.grab["index"]
         target = origin + self.grab["depth"] * direction
         position, velocity = self.scene.positions[index], self.scene.velocities[index]
-        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity
-        self.scene.velocities[index] = velocity + dt * pull
+        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity  # m/s^2
+        pull_item(self.scene, index, dt * pull)
 
     # --- drawing ----------------------------------------------------------------------------
     def counts(self) -> str:
@@ -313,11 +339,15 @@ class Viewer:
     def render(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], hud: bool = True) -> None:
         """Draw the current frame (positions interpolated by alpha) into ``framebuffer``."""
         started = time.perf_counter()
+        self.aspect = size[0] / max(size[1], 1)
         self.renderer.draw_calls = 0
         shown = self.current if self.paused else interpolate(self.previous, self.current, self.alpha)
         self.renderer.render(shown, self.camera, framebuffer, size)
         if hud:
-            self.hud.set_text(self.hud_text())
+            # Rasterising text costs milliseconds: refresh the figures 4 times a second.
+            if started - self._hud_refreshed > 0.25 or self.hud.text is None:
+                self.hud.set_text(self.hud_text())
+                self._hud_refreshed = started
             self.renderer.draw_overlay(self.hud.texture, self.hud.rectangle(size, "top-left"))
             if self.show_help:
                 self.help_panel.set_text(HELP)
@@ -325,6 +355,9 @@ class Viewer:
         self.ctx.finish()
         self.render_ms = 1e3 * (time.perf_counter() - started)
         self.last_frame = (framebuffer, size)
+        if self.screenshot_requested:
+            self.screenshot_requested = False
+            self.status = f"saved {self.screenshot()}"
 
     def render_message(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], text: str) -> None:
         """A plain frame with ``text`` in the middle (the start-up notice)."""
@@ -337,5 +370,5 @@ class Viewer:
         """Save the last rendered frame as PNG (default ``screenshot_<scene>_<step>.png``)."""
         framebuffer, size = self.last_frame
         path = Path(path or f"screenshot_{self.scene_name}_{self.scene.steps:06d}.png")
-        read_image(framebuffer, size).save(path)
+        self.frame_reader(framebuffer, size).save(path)
         return path
