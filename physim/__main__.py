@@ -62,8 +62,14 @@ def _add_demo(subparsers) -> None:
     parser.set_defaults(handler=_demo)
 
 
+def _add_run(subparsers) -> None:
+    from .runner import add_parser
+
+    add_parser(subparsers)
+
+
 #: The ``_add_<name>`` function of every subcommand.
-SUBCOMMANDS: list[Callable] = [_add_demo]
+SUBCOMMANDS: list[Callable] = [_add_demo, _add_run]
 
 
 def build_parser() -> argparse.ArgumentParser:
