@@ -4,17 +4,20 @@ Six methods, one kernel each, all advancing ``x`` and ``v`` in place by one step
 
     euler             x += h v_n;            v += h a_n                       order 1, unstable
     symplectic_euler  v += h a_n;            x += h v_{n+1}                   order 1, symplectic
-    verlet            x_{n+1} = 2 x_n - x_{n-1} + h^2 a_n  (Stoermer)         order 2, symplectic
+    verlet            x_{n+1} = 2 x_n - x_{n-1} + h^2 a_n  (Stoermer, summed) order 2, symplectic
     velocity_verlet   v += h/2 a_n; x += h v; v += h/2 a_{n+1}                order 2, symplectic
     rk4               classical Runge-Kutta on (x, v)                         order 4
     ab2               y_{n+1} = y_n + h/2 (3 f_n - f_{n-1}), first step Euler order 2, unstable
 
 ``accel(x, v, t, out, *args)`` is an ``@numba.njit`` function writing accelerations (m/s^2)
 into ``out``; ``args`` is a tuple of extra arrays or scalars (a scene's model), empty for the
-public ``accel(x, v, t, out)``.  Methods that reuse earlier evaluations (Verlet and velocity
-Verlet's a_n, AB2's f_{n-1}) keep them in a workspace made by :meth:`Integrator.workspace`:
-``work`` (K, N, 3) and ``count`` (1,) int64, the steps taken with it.  Both are part of a
-scene's state (checkpoints save them); set ``count[0] = 0`` after editing x or v by hand.
+public ``accel(x, v, t, out)``.  Methods that reuse earlier evaluations (Verlet's displacement
+x_n - x_{n-1} and a_n, velocity Verlet's a_n, AB2's f_{n-1}) keep them in a workspace made by
+:meth:`Integrator.workspace`: ``work`` (K, N, 3) and ``count`` (1,) int64, the steps taken with
+it.  Both are part of a scene's state (checkpoints save them); set ``count[0] = 0`` after
+editing x or v by hand.  ``x``, ``v`` and ``work`` must be C-contiguous: the kernels walk them
+as flat (3N,) views (one vectorised loop per stage).  The equations, orders, stability limits
+and measured energy behaviour are in docs/physics/integrators.md.
 
 Why kernels take ``accel`` as an argument: one kernel per method serves every force law.  Numba
 cannot cache a function whose argument is another jitted function (the cache key holds its
