@@ -15,6 +15,7 @@ like any other velocity.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -189,8 +190,16 @@ class Viewer:
         self.status = "reset"
 
     def frame_scene(self) -> None:
-        """Point the camera at everything the scene draws."""
-        self.camera.frame(*self.current.bounds(), aspect=self.aspect)
+        """Point the camera at everything the scene draws, except floor slabs (solid boxes
+        less than 5 % as tall as they are wide), which would make the scene itself small."""
+        slabs_left_out = []
+        for batch in self.current.boxes:
+            size = np.asarray(batch.max) - np.asarray(batch.min)
+            flat = (~np.asarray(batch.wire)) & (size[:, 1] < 0.05 * np.maximum(size[:, 0], size[:, 2]))
+            if not np.all(flat):
+                slabs_left_out.append(dataclasses.replace(batch, min=batch.min[~flat], max=batch.max[~flat]))
+        shown = dataclasses.replace(self.current, boxes=slabs_left_out)
+        self.camera.frame(*shown.bounds(), aspect=self.aspect)
 
     def change_parameter(self, direction: int) -> None:
         """+1 / -1: change the scene's main parameter (see :data:`PARAMETERS`)."""

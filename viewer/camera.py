@@ -108,7 +108,7 @@ class OrbitCamera:
         # and |c.up| <= (d - c.backward) tan_v (the camera sits at target + d * backward).
         towards = corners @ backward
         needed = towards + np.maximum(np.abs(corners @ right) / tan_horizontal, np.abs(corners @ up) / tan_vertical)
-        self.distance = max(1.08 * float(np.max(needed)), 1e-3)
+        self.distance = max(1.2 * float(np.max(needed)), 1e-3)  # room for the scene to move
 
     def ray(self, x_pixels: float, y_pixels: float, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
         """World ray (origin (3,), unit direction (3,)) through a window pixel (origin bottom-left)."""

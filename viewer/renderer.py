@@ -175,16 +175,18 @@ class Renderer:
     def place_ground(self, drawlist: DrawList) -> None:
         """Put the ground plane under the scene, sized to it.
 
-        physim's scenes stand on y = 0, so the plane lies there unless something (not counting
-        boxes, which may be the scene's own floor slab) reaches more than 1 cm below; it is
-        lifted 1 mm so that it, with its shadows, covers a scene's own floor at the same height.
+        physim's scenes stand on y = 0, so the plane lies there unless a sphere centre, capsule
+        end or mesh vertex lies more than 1 cm lower (boxes do not count: they may be the
+        scene's own floor slab).  It is lifted 1 mm so that it, with its shadows, covers a
+        scene's own floor at the same height.
         """
         low, high = drawlist.bounds()
-        content_low, _ = DrawList(spheres=drawlist.spheres, capsules=drawlist.capsules,
-                                  meshes=drawlist.meshes).bounds()
+        points = ([b.centers for b in drawlist.spheres] + [b.p0 for b in drawlist.capsules]
+                  + [b.p1 for b in drawlist.capsules] + [b.vertices for b in drawlist.meshes])
+        lowest = min((float(np.min(p[:, 1])) for p in points if len(p)), default=0.0)
         center = 0.5 * (low + high)
         half = float(max(high[0] - low[0], high[2] - low[2], high[1] - low[1])) + 1.0
-        self.ground_y = (0.0 if content_low[1] > -0.01 else float(content_low[1])) + 1e-3
+        self.ground_y = (0.0 if lowest > -0.01 else lowest) + 1e-3
         self.ground = (float(center[0] - half), float(center[2] - half), 1.0 / (2 * half), 1.0 / (2 * half))
         self.shadow.place(self.ground_y, self.ground[0], self.ground[1], 2 * half)
         self.tile = 10.0 ** math.floor(math.log10(max(half / 4.0, 1e-3)))
