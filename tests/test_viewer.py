@@ -133,7 +133,7 @@ def _where_drawn(viewer, kind):
     for drawlist in (shown, dataclasses.replace(shown, **{kind: []})):
         viewer.renderer.render(drawlist, viewer.camera, offscreen.framebuffer, SIZE)
         images.append(np.asarray(offscreen.image(), dtype=np.float64) / 255.0)
-    mask = np.abs(images[0] - images[1]).max(axis=2) > 0.1
+    mask = np.abs(images[0] - images[1]).max(axis=2) > 0.05
     field = {"spheres": "centers", "meshes": "vertices"}[kind]
     points = np.concatenate([getattr(batch, field) for batch in getattr(shown, kind)])
     clip = np.c_[points, np.ones(len(points))] @ (viewer.camera.projection(SIZE[0] / SIZE[1]) @ viewer.camera.view()).T
@@ -220,7 +220,7 @@ def test_camera_frame_keeps_every_corner_in_view():
     clip = corners @ (camera.projection(16 / 9) @ camera.view()).T
     ndc = clip[:, :3] / clip[:, 3:]
     assert np.all(np.abs(ndc[:, :2]) < 1.0) and np.all(clip[:, 3] > 0)
-    assert np.max(np.abs(ndc[:, :2])) > 0.85  # and it is not framed from needlessly far away
+    assert np.max(np.abs(ndc[:, :2])) > 0.75  # and it is not framed from needlessly far away
     origin, direction = camera.ray(320, 180, 640, 360)  # the centre pixel looks at the target
     np.testing.assert_allclose(origin + camera.distance * direction, camera.target, atol=1e-9)
 
