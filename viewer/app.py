@@ -326,9 +326,9 @@ class Viewer:
             parts.append(f"capsules {capsules}")
         for mesh in self.current.meshes:
             parts.append(f"mesh {len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles")
-        constraints = getattr(self.scene, "n_constraints", None)
-        if constraints is not None:
-            parts.append(f"constraints {int(constraints)}")
+        pairs = getattr(getattr(self.scene, "model", None), "pairs", None)  # the cloth's distance constraints
+        if pairs is not None:
+            parts.append(f"constraints {len(pairs)}")
         return " | ".join(parts)
 
     def hud_text(self) -> str:
