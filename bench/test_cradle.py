@@ -4,6 +4,8 @@ Goals (issue #5, 2 threads): 50 balls at least 100x faster than the thesis's 6.5
 (<= 65 us), and 10,000 balls at >= 60 steps per second.  A Python re-creation of the thesis's
 cradle step (Verlet, rod projection, pairwise impulses with position correction, one 3-vector
 per ball) runs in the same session as the baseline, so the ratio is measured on this machine too.
+The goals are checked on the median step time: the machine is shared, and the mean mostly
+measures how often another process took the core.
 
 Run: ``NUMBA_NUM_THREADS=2 python -m pytest bench/test_cradle.py --benchmark-only -o addopts= -s``
 """
@@ -72,9 +74,10 @@ def test_cradle_50_balls(benchmark):
     print(f"\ncradle 50 balls: first step (cache load / compile) {compile_seconds:.3f} s")
     benchmark.extra_info.update(size="N=50", thesis_ms=THESIS_MS_50, first_step_seconds=compile_seconds)
     benchmark.pedantic(scene.step, args=(FRAME,), rounds=20 if QUICK else 200, iterations=10, warmup_rounds=1)
-    mean_us = benchmark.stats.stats.mean * 1e6
-    print(f"cradle 50 balls: {mean_us:.1f} us per 1/60 s step (goal <= 65 us)")
-    assert_goal(mean_us <= THESIS_MS_50 * 1e3 / 100, f"50 balls: {mean_us:.1f} us per step > 65 us")
+    median_us = benchmark.stats.stats.median * 1e6
+    print(f"cradle 50 balls: median {median_us:.1f} us, mean {benchmark.stats.stats.mean * 1e6:.1f} us "
+          "per 1/60 s step (goal <= 65 us)")
+    assert_goal(median_us <= THESIS_MS_50 * 1e3 / 100, f"50 balls: {median_us:.1f} us per step > 65 us")
 
 
 @pytest.mark.benchmark(group="cradle step, 50 balls")
@@ -92,7 +95,7 @@ def test_cradle_10000_balls(benchmark):
         scene.step(FRAME)
     benchmark.extra_info.update(size=f"N={n_balls}", first_step_seconds=compile_seconds)
     benchmark.pedantic(scene.step, args=(FRAME,), rounds=10 if QUICK else 60, iterations=1, warmup_rounds=1)
-    steps_per_second = 1.0 / benchmark.stats.stats.mean
+    steps_per_second = 1.0 / benchmark.stats.stats.median
     benchmark.extra_info["steps_per_second"] = steps_per_second
     print(f"\ncradle {n_balls} balls: {steps_per_second:.0f} steps/s (goal >= 60)")
     assert_goal(steps_per_second >= 60.0, f"10,000 balls: {steps_per_second:.1f} steps/s < 60")

@@ -312,7 +312,19 @@ def test_divergence_guard_keeps_last_good_state():
             scene.step(FRAME)
     for name, array in good.items():
         assert np.array_equal(getattr(scene.state, name), array)
-    assert scene.energy()["total"] < scene.model.energy_limit
+
+
+def test_energy_given_between_steps_is_not_divergence():
+    # The viewer pulls balls by hand: a ball sent over the top of its pivot is physics, not a blow-up.
+    scene = NewtonsCradle(n_balls=1, lifted=0)
+    scene.angular_velocities[0] = -3.0 * math.sqrt(GRAVITY / LENGTH)  # a loop needs 2 sqrt(g/L)
+    energy = scene.energy()["total"]
+    lowest = 0.0
+    for _ in range(120):
+        scene.step(FRAME)
+        lowest = min(lowest, scene.angles[0])
+    assert lowest < -2.0 * math.pi  # it went over the top and round
+    assert scene.energy()["total"] == pytest.approx(energy, rel=1e-6)
 
 
 def test_draw_lists_frame_strings_and_balls():

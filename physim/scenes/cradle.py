@@ -406,8 +406,8 @@ class CradleModel:
         pair is rounding noise, and above which its resolution counts as an impact.
     max_events : int
         Contact events handled in time order per substep before the rest wait for the next one.
-    energy_limit : float
-        J; see :meth:`NewtonsCradle._divergence`.
+    energy_slack : float
+        J; the rounding allowance of :meth:`NewtonsCradle._divergence` (1e-9 sum m g L).
     force_args : tuple
         The force law's extra arguments for :func:`_angular_acceleration`.
     """
@@ -429,7 +429,7 @@ class CradleModel:
     resolve_speed: float
     impact_speed: float
     max_events: int
-    energy_limit: float
+    energy_slack: float
     force_args: tuple
 
 
@@ -568,7 +568,7 @@ def build_cradle(n_balls: int = 5, radius: float = 0.2, mass=3.0, rod_length: fl
         touch_tolerance=_TOUCH_FRACTION * 2.0 * radius,
         resolve_speed=_RESOLVE_FRACTION * math.sqrt(gravity * rod_length),
         impact_speed=_IMPACT_FRACTION * math.sqrt(gravity * rod_length), max_events=2 * n_balls + 16,
-        energy_limit=float(np.sum(2.0 * masses * gravity * rod_length)), force_args=force_args)
+        energy_slack=1e-9 * float(np.sum(masses * gravity * rod_length)), force_args=force_args)
     angles = np.zeros(n_balls)
     angles[:lifted] = -math.radians(angle_deg)  # the first k balls, pulled out towards -x
     work_arrays = 0 if integrator == "rk4" else _integrators.METHODS[integrator].work_arrays
@@ -642,6 +642,7 @@ class NewtonsCradle(Scene):
         return CradleState(**{name: getattr(initial, name).copy() for name in initial.__dataclass_fields__})
 
     def _advance(self, dt: float) -> None:
+        self._energy_before = self.energy()["total"]
         step(self.model, self.state, dt, self._scratch)
 
     @property
@@ -684,19 +685,20 @@ class NewtonsCradle(Scene):
         return float(np.dot(self.model.masses, self.velocities[:, 0]))
 
     def _divergence(self) -> str | None:
-        """Non-finite state, or total energy above sum_i 2 m_i g L.
+        """Non-finite state, or a step that raised the total energy by more than 1 %.
 
-        With e <= 1 and damping >= 0 the energy can only fall, and the start holds at most
-        sum_i m_i g L (release angles <= 90 degrees).  Energy enough to lift every ball over its
-        pivot can therefore only come from a numerical blow-up (an unstable integrator, or Hertz
-        contacts with too few substeps).
+        With e <= 1, damping >= 0 and nothing doing work on the balls during a step, the total
+        energy can only fall.  A rise beyond 1 % of it (plus ``model.energy_slack`` for
+        rounding at rest) is a numerical blow-up: an unstable integrator step or Hertz contacts
+        with too few substeps.  Energy given between steps (the viewer pulling a ball) is not.
         """
         reason = super()._divergence()
         if reason is not None:
             return reason
-        total = self.energy()["total"]
-        if total > self.model.energy_limit:
-            return f"total energy {total:.6g} J exceeds {self.model.energy_limit:.6g} J (sum of 2 m g L)"
+        before = self._energy_before
+        after = self.energy()["total"]
+        if after > 1.01 * before + self.model.energy_slack:
+            return f"total energy rose from {before:.6g} J to {after:.6g} J in one step"
         return None
 
     def draw(self) -> DrawList:
