@@ -61,7 +61,9 @@ def test_divergence_exits_3_and_keeps_the_last_good_state(tmp_path):
     assert "diverged" in result.stderr
     last_good = NewtonsCradle.load(out)
     assert np.all(np.isfinite(last_good.state.angles))
-    assert last_good.energy()["total"] <= last_good.model.energy_limit
+    # the cradle's energy never rises (e <= 1): the last good state has at most the start's
+    start = NewtonsCradle(**last_good.params).energy()["total"]
+    assert last_good.energy()["total"] <= 1.01 * start
 
 
 def test_checkpoints_are_written_during_the_run(tmp_path):
