@@ -32,6 +32,14 @@ OUTPUT = Path(__file__).resolve().parent.parent / "docs" / "img" / "broadphase_s
 BRUTE_FORCE_LIMIT = 20_000
 
 
+@numba.njit(cache=True, inline="always")
+def _close(positions, i, j, radius2):
+    dx = positions[j, 0] - positions[i, 0]
+    dy = positions[j, 1] - positions[i, 1]
+    dz = positions[j, 2] - positions[i, 2]
+    return dx * dx + dy * dy + dz * dz < radius2
+
+
 @numba.njit(cache=True)
 def brute_force_pairs(positions, radius):
     """All pairs closer than ``radius`` by testing every pair: count, then fill."""
@@ -40,18 +48,12 @@ def brute_force_pairs(positions, radius):
     total = 0
     for i in range(n):
         for j in range(i + 1, n):
-            dx = positions[j, 0] - positions[i, 0]
-            dy = positions[j, 1] - positions[i, 1]
-            dz = positions[j, 2] - positions[i, 2]
-            total += dx * dx + dy * dy + dz * dz < radius2
+            total += _close(positions, i, j, radius2)
     rows = np.empty((total, 2), dtype=np.int64)
     m = 0
     for i in range(n):
         for j in range(i + 1, n):
-            dx = positions[j, 0] - positions[i, 0]
-            dy = positions[j, 1] - positions[i, 1]
-            dz = positions[j, 2] - positions[i, 2]
-            if dx * dx + dy * dy + dz * dz < radius2:
+            if _close(positions, i, j, radius2):
                 rows[m, 0], rows[m, 1] = i, j
                 m += 1
     return rows
