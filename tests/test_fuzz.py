@@ -1,0 +1,71 @@
+"""Fuzzing the scenes' parameters with hypothesis.
+
+Inside the documented ranges every scene constructs and steps without error and stays finite;
+outside them (negative, zero, NaN, infinite, wrong type, out of range) the constructor raises
+ConfigError naming the parameter: never a crash, a hang or NaN.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from physim import ConfigError
+from physim.scenes import NewtonsCradle
+
+FUZZ = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+NOT_A_NUMBER = st.sampled_from([math.nan, math.inf, -math.inf, "1.0", None, [1.0, 2.0]])
+
+
+def steps_cleanly(scene, n_steps=6):
+    for _ in range(n_steps):
+        scene.step(1.0 / 60.0)
+    for name, array in vars(scene.state).items():
+        if array.dtype.kind == "f":
+            assert np.all(np.isfinite(array)), name
+    assert all(math.isfinite(value) for value in scene.energy().values())
+
+
+@st.composite
+def cradle_params(draw):
+    n_balls = draw(st.integers(1, 12))
+    radius = draw(st.floats(0.02, 0.5))
+    return {"n_balls": n_balls, "radius": radius,
+            "mass": draw(st.floats(0.05, 50.0) | st.lists(st.floats(0.05, 50.0), min_size=n_balls, max_size=n_balls)),
+            "rod_length": draw(st.floats(0.5, 3.0)),  # pivots at 3.5 m: rod + radius <= 3.5
+            "pivot_spacing": 2.0 * radius * draw(st.floats(1.0, 1.5)),
+            "lifted": draw(st.integers(0, n_balls)), "angle_deg": draw(st.floats(0.0, 90.0)),
+            "restitution": draw(st.floats(0.0, 1.0)), "damping": draw(st.floats(0.0, 2.0)),
+            "seed": draw(st.integers(0, 2**31))}
+
+
+@FUZZ
+@given(cradle_params())
+def test_cradle_in_range_parameters_step(params):
+    cradle = NewtonsCradle(**params)
+    start = cradle.energy()["total"]
+    steps_cleanly(cradle)
+    assert cradle.energy()["total"] <= start + 1e-9 * max(1.0, abs(start))  # e <= 1, damping >= 0
+
+
+CRADLE_BAD = [("n_balls", 0), ("n_balls", 10_001), ("n_balls", 2.5), ("radius", 0.0), ("radius", -0.1),
+              ("mass", -3.0), ("mass", [1.0, 2.0]), ("rod_length", 0.0), ("pivot_spacing", 0.1),
+              ("lifted", 6), ("lifted", -1), ("angle_deg", 91.0), ("angle_deg", -1.0),
+              ("restitution", 1.5), ("restitution", -0.1), ("damping", -1.0), ("integrator", "leapfrog"),
+              ("contact", "glue"), ("substeps", 0), ("seed", -1)]
+
+
+@pytest.mark.parametrize("name, value", CRADLE_BAD)
+def test_cradle_out_of_range_parameters_raise(name, value):
+    with pytest.raises(ConfigError, match=name):
+        NewtonsCradle(**{name: value})
+
+
+@FUZZ
+@given(st.sampled_from(["radius", "mass", "rod_length", "angle_deg", "restitution", "damping", "gravity"]),
+       NOT_A_NUMBER)
+def test_cradle_non_numbers_raise(name, value):
+    with pytest.raises(ConfigError, match=name):
+        NewtonsCradle(**{name: value})
