@@ -1,0 +1,30 @@
+"""Every script in examples/ runs with small sizes and produces what it promises."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_example(name, *arguments, cwd):
+    result = subprocess.run([sys.executable, str(ROOT / "examples" / name), *arguments], cwd=cwd,
+                            env={**os.environ, "MPLBACKEND": "Agg"}, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
+def test_cradle_energy(tmp_path):
+    out = tmp_path / "cradle.csv"
+    stdout = run_example("cradle_energy.py", "--seconds", "3", "--lifted", "2", "--out", str(out), cwd=tmp_path)
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert rows.shape == (181, 7)
+    peaks = np.abs(rows[:, 1:-1]).max(axis=0)
+    np.testing.assert_allclose(peaks[[0, 1, 3, 4]], 30.0, atol=0.3)  # two in, two out
+    assert peaks[2] < 0.3
+    assert abs(rows[-1, -1] - rows[0, -1]) < 1e-3 * rows[0, -1]
+    assert (tmp_path / "cradle.png").stat().st_size > 1000
+    assert "relative change" in stdout
