@@ -47,7 +47,7 @@ angle arrays, compiled with ``cache=True``.  physim.integrators' generic kernels
 law as a function argument, which Numba cannot cache, so they would cost ~1-6 s of compilation
 (measured on this shared 2-core machine) in every process that opens a cradle; the viewer wants
 a warm start well under 3 s, so the default path must come from the on-disk cache (measured:
-~0.3-0.6 s from import to the first step).  The fused kernel is the same RK4 tableau in the same
+0.3-0.9 s from import to the first step).  The fused kernel is the same RK4 tableau in the same
 arithmetic order (a test checks it agrees with ``physim.integrators`` to rounding).  Any other
 method of :data:`physim.integrators.METHODS` runs through the generic kernels for accuracy
 comparisons, sequenced from Python per substep and event; their history (Verlet's x_{n-1},
@@ -448,7 +448,9 @@ class CradleState:
     history : (K, N, 3) float64
         Workspace of a multistep physim.integrators method (K = 0 for the fused rk4).
     history_count, history_step : (1,) int64 and (1,) float64
-        Steps taken with ``history`` and the step length (s) it belongs to.
+        Steps taken with ``history`` and the step length (s) it belongs to.  Set
+        ``history_count[0] = 0`` after editing angles or velocities by hand (as for
+        physim.integrators workspaces); the default rk4 keeps no history.
     """
 
     angles: np.ndarray
