@@ -62,6 +62,8 @@ def jacobi_sn_cn_dn(u: float, k: float) -> tuple[float, float, float]:
     run the AGM of (1, k'), then recover the amplitude phi by the backward recurrence
     phi_{n-1} = (phi_n + asin(c_n / a_n sin phi_n)) / 2 from phi_N = 2^N a_N u.
     """
+    u = _validate.number("u", u)
+    k = _validate.number("k", k, low=0.0, high=1.0, high_open=True)
     a, b = 1.0, math.sqrt(1.0 - k * k)
     a_list, c_list = [a], [k]
     for _ in range(64):
@@ -84,7 +86,8 @@ def solve_kepler(mean_anomaly: float, eccentricity: float) -> float:
     Starts at E = M + e sin M (good for e < 0.8, Danby's E = M + 0.85 e sign(sin M) beyond),
     stops when the update is below 1e-15 rad; converges in <= 8 steps for e <= 0.9.
     """
-    e = eccentricity
+    mean_anomaly = _validate.number("mean_anomaly", mean_anomaly)
+    e = _validate.number("eccentricity", eccentricity, low=0.0, high=1.0, high_open=True)
     m = math.remainder(mean_anomaly, 2.0 * math.pi)  # in [-pi, pi]
     anomaly = m + e * math.sin(m) if e < 0.8 else m + 0.85 * e * math.copysign(1.0, math.sin(m))
     for _ in range(50):

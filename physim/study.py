@@ -108,9 +108,13 @@ def energy_growth(method: str, omega: float, omega_dt: float, steps: int, window
 
     The run is the undamped :class:`~physim.problems.HarmonicOscillator` of angular frequency
     ``omega`` (rad/s) with step ``omega_dt / omega``; ``inf`` when the run overflowed.
+    ``steps`` must be at least ``2 * window``.
     """
     integrator = get(method)
     problem = HarmonicOscillator(omega)
+    omega_dt = _validate.positive("omega_dt", omega_dt)
+    window = _validate.integer("window", window, low=1)
+    steps = _validate.integer("steps", steps, low=2 * window)
     x, v = problem.initial_state()
     work, count = integrator.workspace(x)
     dt = omega_dt / problem.omega

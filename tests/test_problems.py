@@ -130,6 +130,10 @@ def test_pendulum_period_from_simulation_at_170_degrees():
     (lambda: Kepler().exact(None), "t"),
     (lambda: Pendulum().exact(float("inf")), "t"),
     (lambda: elliptic_k(1.0), "k"),
+    (lambda: jacobi_sn_cn_dn(0.5, -0.1), "k"),
+    (lambda: jacobi_sn_cn_dn(float("nan"), 0.5), "u"),
+    (lambda: solve_kepler(1.0, 1.0), "eccentricity"),
+    (lambda: solve_kepler(float("inf"), 0.5), "mean_anomaly"),
 ])
 def test_bad_parameters_raise_config_error(build, message):
     with pytest.raises(ConfigError, match=rf"^{message} must"):

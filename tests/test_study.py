@@ -7,7 +7,7 @@ import pytest
 
 from physim import ConfigError
 from physim.problems import HarmonicOscillator, Kepler
-from physim.study import energy_growth, phase_error, stability_limit, work_precision
+from physim.study import energy_drift, energy_growth, phase_error, stability_limit, work_precision
 
 
 @pytest.mark.parametrize("method, limit", [("symplectic_euler", 2.0), ("verlet", 2.0), ("velocity_verlet", 2.0),
@@ -68,7 +68,20 @@ def test_phase_error_weighs_velocity_by_the_period():
     (lambda: work_precision(Kepler(), ["rk4"], [2.0], 1.0), r"dts\[\]"),
     (lambda: work_precision(Kepler(), ["leapfrog"], [0.1], 1.0), "method"),
     (lambda: work_precision(Kepler(), ["rk4"], [0.1], 1.0, repeats=0), "repeats"),
+    (lambda: energy_growth("rk4", 1.0, -0.1, 100, 10), "omega_dt"),
+    (lambda: energy_growth("rk4", 0.0, 0.1, 100, 10), "omega"),
+    (lambda: energy_growth("rk4", 1.0, 0.1, 100, 0), "window"),
+    (lambda: energy_growth("rk4", 1.0, 0.1, 19, 10), "steps"),
+    (lambda: energy_drift(Kepler(), "rk4", 0.0, 1.0), "dt"),
+    (lambda: energy_drift(Kepler(), "rk4", 0.1, float("nan")), "t_end"),
 ])
 def test_bad_arguments_raise_config_error(call, message):
     with pytest.raises(ConfigError, match=rf"^{message} must"):
         call()
+
+
+def test_energy_drift_of_euler_is_its_amplification():
+    oscillator = HarmonicOscillator(1.0)
+    n = round(3.0 / 0.05)
+    assert energy_drift(oscillator, "euler", 0.05, 3.0) == pytest.approx(1.0025 ** n - 1.0, rel=1e-10)
+    assert abs(energy_drift(oscillator, "velocity_verlet", 0.05, 3.0)) < 0.05 ** 2 / 4
