@@ -4,7 +4,11 @@ Seconds per call against N (log-log) for ``physim.grid.pairs`` (build included),
 ``cKDTree(x).query_pairs(r, output_type="ndarray")`` (build included) and an O(N^2) brute force
 (a serial Numba double loop over all pairs; up to N = 2x10^4).  Same clouds as
 bench/test_broadphase.py: spheres of radius 0.01 m at packing fraction 0.3, pair distance
-0.02 m, unsorted.  Each point is the best of a few calls (the machine is shared).
+0.02 m, unsorted.  Each point is the best of a few calls (the machine is shared).  The title
+names the threading layer and ``OMP_WAIT_POLICY``: on a machine with more runnable processes than
+cores, OpenMP's default spin-waiting makes every parallel region wait for a descheduled thread
+(measured here: 200 ms instead of 4 ms per call at N = 3x10^4); ``OMP_WAIT_POLICY=PASSIVE``
+avoids that.
 
 Run: ``NUMBA_NUM_THREADS=2 python -m bench.chart_broadphase [--quick]``
 """
@@ -13,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from pathlib import Path
 
@@ -73,7 +78,7 @@ def best_seconds(function, *args, budget: float = 1.0) -> float:
 
 
 def main(quick: bool = False) -> Path:
-    sizes = [1_000, 3_000, 10_000, 30_000] if quick else [1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000]
+    sizes = [1_000, 3_000, 10_000, 20_000] if quick else [1_000, 3_000, 10_000, 20_000, 100_000, 300_000, 1_000_000]
     grid.pairs(cloud(100), PAIR_DISTANCE)  # load or compile the kernels outside the timing
     brute_force_pairs(cloud(100), PAIR_DISTANCE)
     rows = {"physim.grid.pairs": [], "cKDTree.query_pairs": [], "brute force O(N$^2$)": []}
@@ -89,7 +94,9 @@ def main(quick: bool = False) -> Path:
         axes.loglog(sizes[:len(seconds)], seconds, marker=marker, label=label)
     axes.set_xlabel("spheres N (radius 0.01 m, packing fraction 0.3)")
     axes.set_ylabel("seconds per call (build included)")
-    axes.set_title(f"All pairs closer than {PAIR_DISTANCE} m, {numba.get_num_threads()} thread(s)")
+    policy = os.environ.get("OMP_WAIT_POLICY", "default")
+    axes.set_title(f"All pairs closer than {PAIR_DISTANCE} m: {numba.get_num_threads()} thread(s), "
+                   f"{numba.threading_layer()} layer, OMP_WAIT_POLICY={policy}", fontsize=10)
     axes.grid(True, which="both", alpha=0.3)
     axes.legend()
     figure.tight_layout()
@@ -103,5 +110,5 @@ def main(quick: bool = False) -> Path:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="sizes up to 3x10^4 only")
+    parser.add_argument("--quick", action="store_true", help="sizes up to 2x10^4 only")
     main(quick=parser.parse_args().quick)

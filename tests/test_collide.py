@@ -213,6 +213,28 @@ def test_property_sphere_aabb_and_container(center, r, low, size):
     _check_resolution(collide.contact_sphere_in_aabb, center, r, *wide)
 
 
+@settings(max_examples=100, deadline=None)
+@given(point3, radius, point3, point3, st.floats(0.0, 2 * math.pi), st.tuples(*[st.floats(0.1, 2.0)] * 3))
+def test_property_sphere_plane_and_obb(center, r, plane_point, direction, angle, half_extents):
+    length = math.hypot(*direction)
+    if length < 1e-3:
+        direction, length = (0.0, 1.0, 0.0), 1.0
+    normal = tuple(d / length for d in direction)
+    _, _, depth, _ = collide.contact_sphere_plane(center, r, plane_point, normal)
+    assert depth == pytest.approx(r - np.dot(np.subtract(center, plane_point), normal), abs=1e-12)
+    _check_resolution(collide.contact_sphere_plane, center, r, plane_point, normal)
+    c, s = math.cos(angle), math.sin(angle)
+    axes = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])  # rotated about y
+    _check_resolution(collide.contact_sphere_obb, center, r, plane_point, axes, half_extents)
+    # depth from the distance to the box, computed in the box frame with NumPy
+    local = axes @ np.subtract(center, plane_point)
+    h = np.array(half_extents)
+    outside = np.linalg.norm(local - np.clip(local, -h, h))
+    expected = r - outside if outside > 0 else r + np.min(h - np.abs(local))
+    _, _, depth, _ = collide.contact_sphere_obb(center, r, plane_point, axes, half_extents)
+    assert depth == pytest.approx(expected, abs=1e-9)
+
+
 @settings(max_examples=200, deadline=None)
 @given(point3, point3, point3, point3)
 def test_property_closest_point_triangle(p, a, b, c):
