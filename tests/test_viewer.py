@@ -204,6 +204,37 @@ def test_draw_calls_do_not_depend_on_particle_count(ctx, monkeypatch):
     assert counts == [4, 4, 5, 5]
 
 
+class Block(FallingBalls):
+    """32 x 8 x 32 touching spheres: a pile whose inner particles no camera can see."""
+
+    def _initial_state(self):
+        g = (np.arange(32) - 15.5) * 0.1
+        x, y, z = np.meshgrid(g, np.arange(8) * 0.1 + 0.05, g, indexing="ij")
+        positions = np.stack([x.ravel(), y.ravel(), z.ravel()], 1)
+        return FallingState(positions, np.zeros_like(positions))
+
+    def draw(self):
+        return DrawList(spheres=[Spheres(self.state.positions, 0.05)])
+
+
+def test_occlusion_culling_drops_hidden_spheres_without_changing_the_image(ctx, monkeypatch):
+    import viewer.renderer
+
+    view = Viewer(ctx, factories={"granular": Block}, log=lambda text: None)
+    view.load_scene("granular")
+    offscreen = Offscreen(ctx, SIZE)
+    view.render(offscreen.framebuffer, SIZE, hud=False)
+    culled = np.asarray(offscreen.image(), dtype=np.float64)
+    drawn = view.renderer.spheres_drawn
+    monkeypatch.setattr(viewer.renderer, "CULL_AT_LEAST", 10 ** 9)
+    view.render(offscreen.framebuffer, SIZE, hud=False)
+    full = np.asarray(offscreen.image(), dtype=np.float64)
+    assert view.renderer.spheres_drawn == 8192
+    assert drawn < 0.5 * 8192  # most of the block is inside
+    # Only rounding-level differences, nowhere a missing sphere.
+    assert np.abs(culled - full).max() <= 2.0
+
+
 def test_interpolation_blends_by_alpha_and_keeps_new_rows():
     before = DrawList(spheres=[Spheres(np.zeros((2, 3)), 0.1)])
     after = DrawList(spheres=[Spheres(np.array([[1.0, 2.0, 3.0], [2.0, 2.0, 2.0], [5.0, 5.0, 5.0]]), 0.1)])

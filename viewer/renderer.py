@@ -35,6 +35,7 @@ from physim.draw import DrawList
 
 from . import shadow
 from .camera import OrbitCamera
+from .occlusion import visible_spheres
 from .shadow import GroundShadow
 
 SKY = (0.78, 0.84, 0.90)
@@ -42,6 +43,8 @@ SPHERE_COLOR = (0.25, 0.50, 0.85)
 CAPSULE_COLOR = (0.62, 0.62, 0.66)
 BOX_COLOR = (0.35, 0.35, 0.38)
 MESH_COLOR = (0.80, 0.22, 0.18)
+#: Sphere batches this large are occlusion-culled on the CPU first (viewer.occlusion).
+CULL_AT_LEAST = 1024
 SKY_AMBIENT = (0.34, 0.37, 0.42)  # lighting.glsl's ambient light from straight above
 #: Unit vector towards the sun (world space): high and to one side, so shadows fall short.
 LIGHT_DIRECTION = np.array([0.45, 0.85, 0.30]) / np.linalg.norm([0.45, 0.85, 0.30])
@@ -151,6 +154,7 @@ class Renderer:
     def __init__(self, ctx: moderngl.Context) -> None:
         self.ctx = ctx
         self.draw_calls = 0
+        self.spheres_drawn = 0  # after occlusion culling, in the last frame
         self.programs = {name: load_program(ctx, name) for name in
                          ("sphere", "capsule", "mesh", "box", "ground", "overlay")}
         self.programs["sphere quads"] = load_program(ctx, "sphere", "#define QUADS\n")
@@ -226,10 +230,12 @@ class Renderer:
         ctx = self.ctx
         view, projection = camera.view(), camera.projection(width / max(height, 1))
         self._set_common(view, projection)
+        self.spheres_drawn = 0
         for name in ("sphere", "sphere quads"):
             self.programs[name]["viewport_size"] = (float(width), float(height))
         self._sprite_scale = projection[1, 1] * 0.5 * height  # pixels per metre at unit depth
         self._eye, self._forward = camera.eye, -view[2, :3]
+        self._view, self._size, self._distance = view, (width, height), camera.distance
         spheres = [self._prepare_spheres(i, b) for i, b in enumerate(drawlist.spheres)]
         capsules = [self._prepare_capsules(i, b) for i, b in enumerate(drawlist.capsules)]
         boxes = [self._prepare_boxes(i, b) for i, b in enumerate(drawlist.boxes)]
@@ -316,6 +322,18 @@ class Renderer:
         rows[:n, 0:3] = batch.centers
         rows[:n, 3] = _column(batch.radii, n, 0.0)
         rows[:n, 4:7] = _column(batch.colors, n, SPHERE_COLOR)
+        if n >= CULL_AT_LEAST:
+            keep = gpu.setdefault("keep", np.empty(0, dtype=bool))
+            if len(keep) < n:
+                keep = gpu["keep"] = np.empty(len(rows), dtype=bool)
+            # Tiles about 1/3 of a typical sphere's screen radius, so discs cover whole tiles.
+            typical = float(np.max(rows[:n, 3])) * self._sprite_scale / self._distance
+            tile = int(min(max(typical / 3.0, 1.0), 16.0))
+            drawn = visible_spheres(rows[:n, 0:3], rows[:n, 3], self._view, self._sprite_scale,
+                                    self._size[0], self._size[1], tile, keep[:n])
+            rows[:drawn] = rows[:n][keep[:n]]
+            n = drawn
+        self.spheres_drawn += n
         gpu["instances"].upload(n)
         # The sprite holds the silhouette widened by up to 1.2 (see sphere.glsl).
         return gpu, n, 2.4 * self._largest_on_screen(rows[:n, 0:3], rows[:n, 3]) < self.max_sprite_pixels
