@@ -205,11 +205,11 @@ def test_draw_calls_do_not_depend_on_particle_count(ctx, monkeypatch):
 
 
 class Block(FallingBalls):
-    """32 x 8 x 32 touching spheres: a pile whose inner particles no camera can see."""
+    """32 x 16 x 32 touching spheres: a pile whose inner particles no camera can see."""
 
     def _initial_state(self):
         g = (np.arange(32) - 15.5) * 0.1
-        x, y, z = np.meshgrid(g, np.arange(8) * 0.1 + 0.05, g, indexing="ij")
+        x, y, z = np.meshgrid(g, np.arange(16) * 0.1 + 0.05, g, indexing="ij")
         positions = np.stack([x.ravel(), y.ravel(), z.ravel()], 1)
         return FallingState(positions, np.zeros_like(positions))
 
@@ -229,8 +229,8 @@ def test_occlusion_culling_drops_hidden_spheres_without_changing_the_image(ctx, 
     monkeypatch.setattr(viewer.renderer, "CULL_AT_LEAST", 10 ** 9)
     view.render(offscreen.framebuffer, SIZE, hud=False)
     full = np.asarray(offscreen.image(), dtype=np.float64)
-    assert view.renderer.spheres_drawn == 8192
-    assert drawn < 0.5 * 8192  # most of the block is inside
+    assert view.renderer.spheres_drawn == 16384
+    assert drawn < 0.5 * 16384  # most of the block is inside
     # Only rounding-level differences, nowhere a missing sphere.
     assert np.abs(culled - full).max() <= 2.0
 

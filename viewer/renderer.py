@@ -326,17 +326,18 @@ class Renderer:
             keep = gpu.setdefault("keep", np.empty(0, dtype=bool))
             if len(keep) < n:
                 keep = gpu["keep"] = np.empty(len(rows), dtype=bool)
-            # Tiles about 1/3 of a typical sphere's screen radius, so discs cover whole tiles.
+            # Tiles about 1/3 of a typical sphere's screen radius (at least 2 pixels, which bounds
+            # the cost), so that discs cover whole tiles.
             typical = float(np.max(rows[:n, 3])) * self._sprite_scale / self._distance
-            tile = int(min(max(typical / 3.0, 1.0), 16.0))
+            tile = int(min(max(typical / 3.0, 2.0), 16.0))
             drawn = visible_spheres(rows[:n, 0:3], rows[:n, 3], self._view, self._sprite_scale,
                                     self._size[0], self._size[1], tile, keep[:n])
             rows[:drawn] = rows[:n][keep[:n]]
             n = drawn
         self.spheres_drawn += n
         gpu["instances"].upload(n)
-        # The sprite holds the silhouette widened by up to 1.2 (see sphere.glsl).
-        return gpu, n, 2.4 * self._largest_on_screen(rows[:n, 0:3], rows[:n, 3]) < self.max_sprite_pixels
+        # The sprite holds the silhouette widened by up to 1.3 at the frame corners (sphere.glsl).
+        return gpu, n, 2.6 * self._largest_on_screen(rows[:n, 0:3], rows[:n, 3]) < self.max_sprite_pixels
 
     def _largest_on_screen(self, points: np.ndarray, radii: np.ndarray) -> float:
         """Largest screen radius (pixels) of spheres of ``radii`` at ``points`` in front of the camera."""

@@ -18,8 +18,11 @@ out vec3 v_color;
 void main() {
     vec3 c = (view * vec4(center, 1.0)).xyz;
     float d2 = dot(c, c);
-    // Perspective makes the silhouette a little wider than the radius at the centre's depth.
-    float widen = 1.15 * sqrt(d2 / max(d2 - radius * radius, 1e-6));
+    // Perspective makes the silhouette wider than the radius at the centre's depth: by
+    // d / sqrt(d^2 - r^2) towards the camera and by up to 1 / cos(angle off the view axis)
+    // across it; the sprite is kept just that large (every extra pixel is a wasted fragment).
+    float off_axis = sqrt(d2) / max(-c.z, 1e-6);
+    float widen = 1.03 * off_axis * sqrt(d2 / max(d2 - radius * radius, 1e-6));
     v_center = c;
     v_radius = radius;
     v_color = color;
@@ -27,7 +30,7 @@ void main() {
     gl_Position = projection * vec4(c + vec3(corner * radius * widen, 0.0), 1.0);
 #else
     gl_Position = projection * vec4(c, 1.0);
-    gl_PointSize = 2.0 * radius * widen * projection[1][1] * 0.5 * viewport_size.y / max(-c.z, 1e-6) + 2.0;
+    gl_PointSize = 2.0 * radius * widen * projection[1][1] * 0.5 * viewport_size.y / max(-c.z, 1e-6) + 1.0;
 #endif
 }
 #endif
