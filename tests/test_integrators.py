@@ -8,7 +8,7 @@ import pytest
 
 import physim
 from physim import ConfigError, integrators
-from physim.integrators import METHODS, ORDER, coefficients
+from physim.integrators import METHODS, ORDER, PARALLEL_THRESHOLD, coefficients, symplectic_euler_uniform
 from physim.problems import HarmonicOscillator, Kepler
 from physim.study import work_precision
 
@@ -231,3 +231,28 @@ def test_integrate_rejects_bad_input(change, message):
 def test_get_rejects_unknown_method():
     with pytest.raises(ConfigError, match="method must be one of"):
         integrators.get("midpoint")
+
+
+@numba.njit(cache=True)
+def _uniform(x, v, t, out, acceleration):
+    for i in range(x.shape[0]):
+        for k in range(3):
+            out[i, k] = acceleration[k]
+
+
+@pytest.mark.parametrize("n", [7, PARALLEL_THRESHOLD])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_fused_uniform_step_equals_the_generic_step(n, dtype):
+    """Same bits as METHODS["symplectic_euler"] with an accel filling g (serial and parallel N)."""
+    rng = np.random.default_rng(1)
+    x, v = rng.standard_normal((n, 3)).astype(dtype), rng.standard_normal((n, 3)).astype(dtype)
+    gravity = np.array([0.5, -9.81, 0.0], dtype=dtype)
+    c = coefficients(0.01, dtype)
+    fused_x, fused_v = x.copy(), v.copy()
+    integrator = METHODS["symplectic_euler"]
+    work, count = integrator.workspace(x)
+    for _ in range(5):
+        integrator.step(_uniform, (gravity,), x, v, 0.0, c, work, count)
+        symplectic_euler_uniform(fused_x, fused_v, gravity, c)
+    assert fused_x.dtype == dtype
+    assert np.array_equal(fused_x, x) and np.array_equal(fused_v, v)
