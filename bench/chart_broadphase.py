@@ -65,14 +65,14 @@ def brute_force_pairs(positions, radius):
 
 
 def best_seconds(function, *args, budget: float = 1.0) -> float:
-    """Best of up to 5 calls, fewer when a call is slow (stop after ``budget`` seconds)."""
+    """Best of 3 to 5 calls (no more once ``budget`` seconds are spent)."""
     best, spent = math.inf, 0.0
-    for _ in range(5):
+    for call in range(5):
         start = time.perf_counter()
         function(*args)
         elapsed = time.perf_counter() - start
         best, spent = min(best, elapsed), spent + elapsed
-        if spent > budget:
+        if call >= 2 and spent > budget:
             break
     return best
 

@@ -95,7 +95,7 @@ from .errors import ConfigError
 DENSE_NEIGHBOUR_ROWS = 9
 #: Cells a hashed neighbour loop visits.
 HASHED_NEIGHBOUR_CELLS = 27
-#: Relative margin of the cell size over the search radius in ``pairs``/``query``: larger than
+#: Relative margin of the cell size over the pair distance in ``pairs``: larger than
 #: the rounding error of a cell coordinate below ``MAX_CELL_COORDINATE`` (about 4e-4 cells).
 CELL_MARGIN = 1e-3
 #: Fixed chunks of the parallel counting sort (the result does not depend on it or on threads).
@@ -227,57 +227,49 @@ def _usable(x, y, z, origin, inv_cell, limit):
             and abs((z - origin[2]) * inv_cell) < limit)  # False for NaN and Inf too
 
 
-@numba.njit(parallel=True, cache=True)
-def _dense_cells(positions, origin, inv_cell, dims, limit, cell_of):
-    """Cell index of every particle; returns how many rows are non-finite or too far out."""
-    bad = 0
-    for i in prange(positions.shape[0]):
-        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
-        if not _usable(x, y, z, origin, inv_cell, limit):
-            bad += 1
-            cell_of[i] = 0
-            continue
+@numba.njit(cache=True, inline="always")
+def _cell_and_key(x, y, z, origin, inv_cell, dense, dims, table_mask):
+    """(table index, cell key) of a point: the dense cell index (key unused), or the bucket."""
+    if dense:
         cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
-        cell_of[i] = dense_cell_index(cx, cy, cz, dims)
-    return bad
+        return dense_cell_index(cx, cy, cz, dims), 0
+    cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+    key = cell_key(cx, cy, cz)
+    return key_bucket(key, table_mask), key
 
 
 @numba.njit(parallel=True, cache=True)
-def _hashed_cells(positions, origin, inv_cell, table_mask, limit, cell_of, keys):
-    """Bucket and cell key of every particle; returns how many rows are unusable."""
-    bad = 0
-    for i in prange(positions.shape[0]):
-        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
-        if not _usable(x, y, z, origin, inv_cell, limit):
-            bad += 1
-            cell_of[i] = 0
-            keys[i] = 0
-            continue
-        cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
-        key = cell_key(cx, cy, cz)
-        keys[i] = key
-        cell_of[i] = key_bucket(key, table_mask)
-    return bad
+def _counting_sort(positions, origin, inv_cell, dense, dims, table_mask, limit, cell_of, keys, cell_start,
+                   chunk_start, sorted_ids, sorted_positions, sorted_keys):
+    """Bin the particles and sort them by cell (stable); returns how many rows are unusable
+    (non-finite or ``limit`` cells or more from the origin; nothing is sorted then).
 
-
-@numba.njit(parallel=True, cache=True)
-def _counting_sort(cell_of, positions, keys, cell_start, chunk_start, sorted_ids, sorted_positions,
-                   sorted_keys):
-    """Stable counting sort by ``cell_of``: fill ``cell_start`` (C+1,), ``sorted_ids`` (N,) and
-    the gathered ``sorted_positions`` (N, 3) and ``sorted_keys`` (N,) (skipped when empty).
-
-    The ids are cut into ``chunk_start.shape[0]`` fixed chunks; each chunk counts its cells in its
-    own row of ``chunk_start`` (K, C) and scatters to its own slots, in parallel.  Chunk k's part
-    of a cell comes after chunk k-1's, so the result is the serial stable sort for any thread count.
+    Fills ``cell_of`` and (hashed) ``keys`` (N,), ``cell_start`` (C+1,), ``sorted_ids`` (N,),
+    ``sorted_positions`` (N, 3) and (hashed) ``sorted_keys`` (N,).  The ids are cut into
+    ``chunk_start.shape[0]`` fixed chunks; each chunk counts its cells in its own row of
+    ``chunk_start`` (K, C) and scatters to its own slots, in parallel.  Chunk k's part of a cell
+    comes after chunk k-1's, so the result is the serial stable sort for any thread count.
     """
-    n = cell_of.shape[0]
+    n = positions.shape[0]
     n_cells = cell_start.shape[0] - 1
     chunks = chunk_start.shape[0]
+    bad = 0
     for k in prange(chunks):
         row = chunk_start[k]
         row[:] = 0
         for i in range(k * n // chunks, (k + 1) * n // chunks):
-            row[cell_of[i]] += 1
+            x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+            if not _usable(x, y, z, origin, inv_cell, limit):
+                bad += 1
+                cell_of[i] = 0
+                continue
+            cell, key = _cell_and_key(x, y, z, origin, inv_cell, dense, dims, table_mask)
+            cell_of[i] = cell
+            if not dense:
+                keys[i] = key
+            row[cell] += 1
+    if bad:
+        return bad
     total = 0
     for c in range(n_cells):  # exclusive prefix sum over (cell, chunk)
         cell_start[c] = total
@@ -286,7 +278,6 @@ def _counting_sort(cell_of, positions, keys, cell_start, chunk_start, sorted_ids
             chunk_start[k, c] = total
             total += count
     cell_start[n_cells] = total
-    gather_keys = sorted_keys.shape[0] == n
     for k in prange(chunks):
         row = chunk_start[k]
         for i in range(k * n // chunks, (k + 1) * n // chunks):  # ascending ids inside a cell
@@ -296,8 +287,9 @@ def _counting_sort(cell_of, positions, keys, cell_start, chunk_start, sorted_ids
             sorted_positions[slot, 0] = positions[i, 0]
             sorted_positions[slot, 1] = positions[i, 1]
             sorted_positions[slot, 2] = positions[i, 2]
-            if gather_keys:
+            if not dense:
                 sorted_keys[slot] = keys[i]
+    return 0
 
 
 @numba.njit(parallel=True, cache=True)
@@ -449,16 +441,11 @@ class UniformGrid:
         positions = np.ascontiguousarray(positions)
         self._resize(positions.shape[0])
         with _threads_for(positions.shape[0]):
-            if self.dense:
-                bad = _dense_cells(positions, self.origin, self.inv_cell, self.dims, MAX_CELL_COORDINATE,
-                                   self.cell_of)
-            else:
-                bad = _hashed_cells(positions, self.origin, self.inv_cell, self.table_mask, MAX_CELL_COORDINATE,
-                                    self.cell_of, self._keys)
-            if bad:
-                _raise_bad_positions(positions, self.origin, self.inv_cell)
-            _counting_sort(self.cell_of, positions, self._keys, self.cell_start, self._chunk_start,
-                           self.sorted_ids, self.sorted_positions, self.sorted_keys)
+            bad = _counting_sort(positions, self.origin, self.inv_cell, self.dense, self.dims, self.table_mask,
+                                 MAX_CELL_COORDINATE, self.cell_of, self._keys, self.cell_start, self._chunk_start,
+                                 self.sorted_ids, self.sorted_positions, self.sorted_keys)
+        if bad:
+            _raise_bad_positions(positions, self.origin, self.inv_cell)
         return self
 
     def inverse_order(self, out: np.ndarray | None = None) -> np.ndarray:
