@@ -17,7 +17,7 @@ machine's changing load distorts less than a ratio of two separately measured me
 reported).  Why not on the generic path: measured at 2 threads it was 3.8x NumPy in a quieter
 moment (standalone script, best of 20) but 0.9-1.7x with ~7 other busy processes on the 2 cores, where the extra
 pass that writes and re-reads the acceleration array and the wait for the slower thread weigh
-most; the fused kernel measured 2.0-4.1x there.  Compile time of every kernel with a cold Numba
+most; the fused kernel measured 3.5-4.1x there.  Compile time of every kernel with a cold Numba
 cache and the warm-cache ``import physim`` time are measured in fresh subprocesses and printed.
 
 Bytes per step (N particles, 24 bytes per (3,) float64 row):
