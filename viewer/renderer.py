@@ -211,11 +211,13 @@ class Renderer:
     def _set_common(self, view: np.ndarray, projection: np.ndarray) -> None:
         light_view = view[:3, :3] @ LIGHT_DIRECTION
         up_view = view[:3, :3] @ np.array([0.0, 1.0, 0.0])
+        halfway_view = (light_view + np.array([0.0, 0.0, 1.0])) / np.linalg.norm(light_view + np.array([0.0, 0.0, 1.0]))
         for program in self.programs.values():
             for name, value in (("view", view.T), ("projection", projection.T)):
                 if name in program:
                     program[name].write(np.ascontiguousarray(value, dtype="f4"))
-            for name, value in (("light_direction_view", light_view), ("up_view", up_view)):
+            for name, value in (("light_direction_view", light_view), ("up_view", up_view),
+                                ("halfway_view", halfway_view)):
                 if name in program:
                     program[name].value = tuple(float(x) for x in value)
             if "ground" in program:

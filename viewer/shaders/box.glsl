@@ -7,24 +7,21 @@ in vec3 high;        // per instance, m
 in vec3 color;       // per instance
 uniform mat4 view;
 uniform mat4 projection;
-out vec3 v_position;
 out vec3 v_normal;
 out vec3 v_color;
 void main() {
     vec4 position_view = view * vec4(mix(low, high, unit), 1.0);
-    v_position = position_view.xyz;
     v_normal = mat3(view) * face_normal;
     v_color = color;
     gl_Position = projection * position_view;
 }
 #endif
 #ifdef FRAGMENT
-in vec3 v_position;
 in vec3 v_normal;
 in vec3 v_color;
 uniform int wire;
 out vec4 fragment;
 void main() {
-    fragment = wire == 1 ? vec4(v_color, 1.0) : vec4(shade(v_color, normalize(v_normal), normalize(-v_position)), 1.0);
+    fragment = wire == 1 ? vec4(v_color, 1.0) : vec4(shade(v_color, normalize(v_normal)), 1.0);
 }
 #endif

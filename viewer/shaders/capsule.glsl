@@ -9,7 +9,6 @@ in float radius;     // per instance, m
 in vec3 color;       // per instance
 uniform mat4 view;
 uniform mat4 projection;
-out vec3 v_position;
 out vec3 v_normal;
 out vec3 v_color;
 void main() {
@@ -23,13 +22,11 @@ void main() {
     vec3 world = mix(p0, p1, end) + radius * normal;
     v_color = color;
     vec4 position_view = view * vec4(world, 1.0);
-    v_position = position_view.xyz;
     v_normal = mat3(view) * normal;
     gl_Position = projection * position_view;
 }
 #endif
 #ifdef FRAGMENT
-in vec3 v_position;
 in vec3 v_normal;
 in vec3 v_color;
 out vec4 fragment;
@@ -37,6 +34,6 @@ void main() {
     // The line LOD (capsules thinner than a pixel) has no normal: draw it unlit.
     float normal_length = length(v_normal);
     fragment = normal_length < 0.5 ? vec4(v_color, 1.0)
-                                   : vec4(shade(v_color, v_normal / normal_length, normalize(-v_position)), 1.0);
+                                   : vec4(shade(v_color, v_normal / normal_length), 1.0);
 }
 #endif

@@ -26,6 +26,6 @@ void main() {
     vec3 to_eye = normalize(-v_position);
     if (double_sided == 1 && dot(normal, to_eye) < 0.0) normal = -normal;
     vec3 albedo = gl_FrontFacing || double_sided == 0 ? color : 0.8 * color;
-    fragment = vec4(shade(albedo, normal, to_eye), 1.0);
+    fragment = vec4(shade(albedo, normal), 1.0);
 }
 #endif

@@ -51,6 +51,6 @@ void main() {
     vec3 normal = (hit - v_center) / v_radius;
     vec4 clip = projection * vec4(hit, 1.0);
     gl_FragDepth = 0.5 * clip.z / clip.w + 0.5;
-    fragment = vec4(shade(v_color, normal, -direction), 1.0);
+    fragment = vec4(shade(v_color, normal), 1.0);
 }
 #endif
