@@ -130,9 +130,15 @@ def _where_drawn(viewer, kind):
     offscreen = Offscreen(viewer.ctx, SIZE)
     shown = viewer.current
     images = []
-    for drawlist in (shown, dataclasses.replace(shown, **{kind: []})):
-        viewer.renderer.render(drawlist, viewer.camera, offscreen.framebuffer, SIZE)
-        images.append(np.asarray(offscreen.image(), dtype=np.float64) / 255.0)
+    shadow = viewer.renderer.shadow
+    grid = shadow.update(shown).copy()  # the same ground shadow in both: only the objects differ
+    update, shadow.update = shadow.update, lambda drawlist: grid
+    try:
+        for drawlist in (shown, dataclasses.replace(shown, **{kind: []})):
+            viewer.renderer.render(drawlist, viewer.camera, offscreen.framebuffer, SIZE)
+            images.append(np.asarray(offscreen.image(), dtype=np.float64) / 255.0)
+    finally:
+        shadow.update = update
     mask = np.abs(images[0] - images[1]).max(axis=2) > 0.05
     field = {"spheres": "centers", "meshes": "vertices"}[kind]
     points = np.concatenate([getattr(batch, field) for batch in getattr(shown, kind)])

@@ -6,11 +6,9 @@ named keys (:meth:`Viewer.key`) and mouse events, and ask it to draw into a fram
 (:meth:`Viewer.render`).  The pyglet window (``viewer.window``) and the headless EGL runner
 (``viewer.headless``) are both thin wrappers, so tests drive exactly what a user drives.
 
-Picking (Ctrl + left drag) pulls the item under the cursor towards the cursor ray with a
-critically damped spring: before every physics step the picked item gets
-``dv = dt * (omega^2 (target - x) - 2 omega v)`` (omega = 12 rad/s) through its scene's state
-arrays (:func:`pull_item`), which the position-based scenes carry through their prediction step
-like any other velocity.
+Picking (Ctrl + left drag) pulls the item under the cursor towards the point on the cursor ray
+at the depth where it was grabbed, with a critically damped spring applied before every physics
+step through the scene's state arrays (:func:`pull_item`).
 """
 
 from __future__ import annotations
@@ -93,19 +91,30 @@ PARAMETERS = {
 }
 
 
-def pull_item(scene, index: int, velocity_change: np.ndarray) -> None:
-    """Add ``velocity_change`` (3,) m/s to item ``index`` through the scene's state arrays.
+def pull_item(scene, index: int, target: np.ndarray, dt: float) -> None:
+    """Pull item ``index`` towards ``target`` (3,) m for one step of ``dt`` s, in its state arrays.
 
-    Particle scenes (granular, cloth) expose ``velocities`` as a view of their state.  The
-    cradle's state is pendulum angles (its ``velocities`` are recomputed): there the change is
-    projected on the swing direction t = (cos theta, sin theta, 0), so omega += (dv . t) / L.
+    A critically damped spring of natural frequency ``PICK_OMEGA``, written for how each scene
+    stores its state:
+
+    * particles (granular, cloth: ``positions``/``velocities`` are views of the state): the
+      position closes the fraction ``1 - exp(-omega dt)`` of the gap and the velocity is damped
+      by ``exp(-omega dt)``.  Moving the position, not only the velocity, is what lets a single
+      cloth vertex drag its inextensible neighbours; the position-based solvers then spread it.
+    * the cradle (state: pendulum angles; ``velocities`` are recomputed): the spring
+      acceleration ``omega^2 (target - x) - 2 omega v`` is projected on the swing direction
+      t = (cos theta, sin theta, 0): ``angular_velocity += dt (a . t) / L``.
     """
+    position, velocity = scene.positions[index], scene.velocities[index]
     if hasattr(scene, "angular_velocities"):
         theta = float(scene.angles[index])
         tangent = np.array([np.cos(theta), np.sin(theta), 0.0])
-        scene.angular_velocities[index] += float(velocity_change @ tangent) / scene.model.length
+        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity
+        scene.angular_velocities[index] += dt * float(pull @ tangent) / scene.model.length
     else:
-        scene.velocities[index] += velocity_change
+        decay = np.exp(-PICK_OMEGA * dt)
+        scene.positions[index] = position + (1.0 - decay) * (target - position)
+        scene.velocities[index] = decay * velocity
 
 
 def default_factory(name: str) -> Callable[..., object]:
@@ -308,11 +317,7 @@ class Viewer:
         if self.grab is None:
             return
         origin, direction = self.grab["ray"]
-        index = self.grab["index"]
-        target = origin + self.grab["depth"] * direction
-        position, velocity = self.scene.positions[index], self.scene.velocities[index]
-        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity  # m/s^2
-        pull_item(self.scene, index, dt * pull)
+        pull_item(self.scene, self.grab["index"], origin + self.grab["depth"] * direction, dt)
 
     # --- drawing ----------------------------------------------------------------------------
     def counts(self) -> str:
