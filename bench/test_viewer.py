@@ -34,12 +34,12 @@ GOAL_FPS = 30.0
 CASES = {
     "granular": ("N=32768", {"n_particles": 32768, "prefill": True}),
     "cradle": ("balls=1000", {"n_balls": 1000}),
-    "cloth": ("128x128", {"nx": 128, "ny": 128}),
+    "cloth": ("128x128", {"nx": 128, "ny": 128, "spacing": 0.025}),
 }
 QUICK_CASES = {
     "granular": ("N=4096", {"n_particles": 4096, "prefill": True}),
     "cradle": ("balls=100", {"n_balls": 100}),
-    "cloth": ("48x48", {"nx": 48, "ny": 48}),
+    "cloth": ("48x48", {"nx": 48, "ny": 48, "spacing": 0.06}),
 }
 WARM_UP_STEPS = 30 if QUICK else 120
 
