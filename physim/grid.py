@@ -67,16 +67,20 @@ Cache locality: ``grid.sorted_ids`` is also the permutation that orders particle
 ``permute(source, order, out)`` gathers any per-particle array into that order and
 ``inverse_permutation(order, out)`` gives the permutation that undoes it.
 
-``pairs(positions, radius)`` builds a grid over the points' bounding box (dense when its cell
-table is at most a few times N, hashed otherwise), copies the positions into cell order and
-scans a half stencil (own cell after the particle + 13 forward cells), so each pair is tested
-once: count pairs per slot in parallel, prefix-sum, fill in parallel, then counting-sort the
-rows by their first index.  Every stage writes only its own slots, so the output is identical for
-any thread count.
+``pairs(positions, radius)`` is ``fitted_grid`` (a grid over the points' bounding box, dense when
+its cell table is at most a few times N, hashed otherwise; built) followed by ``grid_pairs``
+(which also works on a caller's grid): a half-stencil scan in cell order (own cell after the
+particle + the forward cells) tests each pair once, counting and buffering partners per slot in
+parallel; a prefix sum gives every slot its output rows; a stable radix sort on the first id
+(fixed chunks in parallel) and a per-id insertion sort order the rows.  Every stage writes only
+its own slots, so the output is identical for any thread count.  Below ``PARALLEL_THRESHOLD``
+particles the kernels run on one thread.  The equations and the reasoning are in
+docs/physics/collision.md.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 
@@ -91,11 +95,17 @@ from .errors import ConfigError
 DENSE_NEIGHBOUR_ROWS = 9
 #: Cells a hashed neighbour loop visits.
 HASHED_NEIGHBOUR_CELLS = 27
-#: Relative margin of the cell size over the search radius in ``pairs``/``query``: larger than
+#: Relative margin of the cell size over the pair distance in ``pairs``: larger than
 #: the rounding error of a cell coordinate below ``MAX_CELL_COORDINATE`` (about 4e-4 cells).
 CELL_MARGIN = 1e-3
+#: Fixed chunks of the parallel counting sort (the result does not depend on it or on threads).
+SORT_CHUNKS = 2
 #: Largest cell coordinate (cells from the origin) a grid accepts, 2^40.
 MAX_CELL_COORDINATE = float(2**40)
+
+#: Below this many particles the grid's kernels run on one thread: on 2 cores, waking the second
+#: thread costs more than it saves (and far more on a loaded machine).
+PARALLEL_THRESHOLD = 20_000
 
 _KEY_BITS = 21
 _KEY_MASK = (1 << _KEY_BITS) - 1
@@ -117,6 +127,20 @@ def _check_memory(name: str, entries: int, detail: str) -> None:
         raise ConfigError(f"{name}: the cell table would need {needed / 2**30:.3g} GiB "
                           f"({detail}), more than the {limit / 2**30:.3g} GiB allowed "
                           "(half the physical memory); use a larger cell size or fewer cells")
+
+
+@contextlib.contextmanager
+def _threads_for(n: int):
+    """Run the enclosed kernels on one thread when ``n < PARALLEL_THRESHOLD``."""
+    if n >= PARALLEL_THRESHOLD:
+        yield
+        return
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -203,59 +227,69 @@ def _usable(x, y, z, origin, inv_cell, limit):
             and abs((z - origin[2]) * inv_cell) < limit)  # False for NaN and Inf too
 
 
-@numba.njit(parallel=True, cache=True)
-def _dense_cells(positions, origin, inv_cell, dims, limit, cell_of):
-    """Cell index of every particle; returns how many rows are non-finite or too far out."""
-    bad = 0
-    for i in prange(positions.shape[0]):
-        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
-        if not _usable(x, y, z, origin, inv_cell, limit):
-            bad += 1
-            cell_of[i] = 0
-            continue
+@numba.njit(cache=True, inline="always")
+def _cell_and_key(x, y, z, origin, inv_cell, dense, dims, table_mask):
+    """(table index, cell key) of a point: the dense cell index (key unused), or the bucket."""
+    if dense:
         cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
-        cell_of[i] = dense_cell_index(cx, cy, cz, dims)
-    return bad
+        return dense_cell_index(cx, cy, cz, dims), 0
+    cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+    key = cell_key(cx, cy, cz)
+    return key_bucket(key, table_mask), key
 
 
 @numba.njit(parallel=True, cache=True)
-def _hashed_cells(positions, origin, inv_cell, table_mask, limit, cell_of, keys):
-    """Bucket and cell key of every particle; returns how many rows are unusable."""
-    bad = 0
-    for i in prange(positions.shape[0]):
-        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
-        if not _usable(x, y, z, origin, inv_cell, limit):
-            bad += 1
-            cell_of[i] = 0
-            keys[i] = 0
-            continue
-        cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
-        key = cell_key(cx, cy, cz)
-        keys[i] = key
-        cell_of[i] = key_bucket(key, table_mask)
-    return bad
+def _counting_sort(positions, origin, inv_cell, dense, dims, table_mask, limit, cell_of, keys, cell_start,
+                   chunk_start, sorted_ids, sorted_positions, sorted_keys):
+    """Bin the particles and sort them by cell (stable); returns how many rows are unusable
+    (non-finite or ``limit`` cells or more from the origin; nothing is sorted then).
 
-
-@numba.njit(cache=True)
-def _counting_sort(cell_of, cell_start, sorted_ids):
-    """Fill ``cell_start`` (C+1,) and ``sorted_ids`` (N,) from ``cell_of`` (stable)."""
+    Fills ``cell_of`` and (hashed) ``keys`` (N,), ``cell_start`` (C+1,), ``sorted_ids`` (N,),
+    ``sorted_positions`` (N, 3) and (hashed) ``sorted_keys`` (N,).  The ids are cut into
+    ``chunk_start.shape[0]`` fixed chunks; each chunk counts its cells in its own row of
+    ``chunk_start`` (K, C) and scatters to its own slots, in parallel.  Chunk k's part of a cell
+    comes after chunk k-1's, so the result is the serial stable sort for any thread count.
+    """
+    n = positions.shape[0]
     n_cells = cell_start.shape[0] - 1
-    cell_start[:] = 0
-    for i in range(cell_of.shape[0]):
-        cell_start[cell_of[i]] += 1
+    chunks = chunk_start.shape[0]
+    bad = 0
+    for k in prange(chunks):
+        row = chunk_start[k]
+        row[:] = 0
+        for i in range(k * n // chunks, (k + 1) * n // chunks):
+            x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+            if not _usable(x, y, z, origin, inv_cell, limit):
+                bad += 1
+                cell_of[i] = 0
+                continue
+            cell, key = _cell_and_key(x, y, z, origin, inv_cell, dense, dims, table_mask)
+            cell_of[i] = cell
+            if not dense:
+                keys[i] = key
+            row[cell] += 1
+    if bad:
+        return bad
     total = 0
-    for c in range(n_cells):  # exclusive prefix sum: cell_start[c] = first slot of cell c
-        count = cell_start[c]
+    for c in range(n_cells):  # exclusive prefix sum over (cell, chunk)
         cell_start[c] = total
-        total += count
+        for k in range(chunks):
+            count = chunk_start[k, c]
+            chunk_start[k, c] = total
+            total += count
     cell_start[n_cells] = total
-    for i in range(cell_of.shape[0]):  # ascending i keeps ids sorted inside each cell
-        slot = cell_start[cell_of[i]]
-        sorted_ids[slot] = i
-        cell_start[cell_of[i]] = slot + 1
-    for c in range(n_cells, 0, -1):  # cell_start[c] now holds the end of c: shift back by one
-        cell_start[c] = cell_start[c - 1]
-    cell_start[0] = 0
+    for k in prange(chunks):
+        row = chunk_start[k]
+        for i in range(k * n // chunks, (k + 1) * n // chunks):  # ascending ids inside a cell
+            slot = row[cell_of[i]]
+            row[cell_of[i]] = slot + 1
+            sorted_ids[slot] = i
+            sorted_positions[slot, 0] = positions[i, 0]
+            sorted_positions[slot, 1] = positions[i, 1]
+            sorted_positions[slot, 2] = positions[i, 2]
+            if not dense:
+                sorted_keys[slot] = keys[i]
+    return 0
 
 
 @numba.njit(parallel=True, cache=True)
@@ -270,12 +304,6 @@ def inverse_permutation(order, out):
     """Fill ``out`` with the inverse of permutation ``order``: ``out[order[k]] = k``."""
     for k in prange(order.shape[0]):
         out[order[k]] = k
-
-
-@numba.njit(parallel=True, cache=True)
-def _gather_sorted_keys(keys, sorted_ids, sorted_keys):
-    for k in prange(sorted_ids.shape[0]):
-        sorted_keys[k] = keys[sorted_ids[k]]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -318,6 +346,9 @@ class UniformGrid:
         Slots of cell (or bucket) ``c`` are ``cell_start[c]:cell_start[c+1]``.
     sorted_ids : ndarray (N,) int64
         Particle ids in cell order: also the reorder-by-cell permutation.
+    sorted_positions : ndarray (N, 3) float64
+        Positions in slot order as of the last build (m): neighbour loops that read positions
+        only at build time stream through this instead of jumping around ``positions``.
     sorted_keys : ndarray (N,) int64
         Cell key of each slot (hashed grids; empty for dense ones).
     cell_of : ndarray (N,) int64
@@ -341,29 +372,30 @@ class UniformGrid:
             for axis, value in zip("xyz", values):
                 _validate.integer(f"dims[{axis}]", value, low=1, high=int(MAX_CELL_COORDINATE))
             self.dims = np.array(values, dtype=np.int64)
-            n_cells = values[0] * values[1] * values[2]
-            _check_memory("dims", n_cells + 1, f"{values[0]} x {values[1]} x {values[2]} cells")
+            self._set_table(values[0] * values[1] * values[2], "dims",
+                            f"{values[0]} x {values[1]} x {values[2]} cells")
             self.table_mask = -1
-            self.cell_start = np.zeros(n_cells + 1, dtype=np.int64)
             self._fixed_table = True
         else:
             self.dims = np.zeros(3, dtype=np.int64)
             if table_size is not None:
                 table_size = _validate.integer("table_size", table_size, low=1)
-                _check_memory("table_size", _power_of_two_at_least(table_size) + 1, f"{table_size} buckets")
-                self._set_table(_power_of_two_at_least(table_size))
+                self._set_table(_power_of_two_at_least(table_size), "table_size", f"{table_size} buckets")
             else:
-                self._set_table(1)
+                self._set_table(1, "table_size", "1 bucket")
             self._fixed_table = table_size is not None
         self.sorted_ids = np.zeros(0, dtype=np.int64)
+        self.sorted_positions = np.zeros((0, 3))
         self.sorted_keys = np.zeros(0, dtype=np.int64)
         self.cell_of = np.zeros(0, dtype=np.int64)
         self._keys = np.zeros(0, dtype=np.int64)
         self.n_particles = 0
 
-    def _set_table(self, size: int) -> None:
+    def _set_table(self, size: int, name: str, detail: str) -> None:
+        _check_memory(name, (SORT_CHUNKS + 1) * size + 1, detail)
         self.table_mask = size - 1
         self.cell_start = np.zeros(size + 1, dtype=np.int64)
+        self._chunk_start = np.zeros((SORT_CHUNKS, size), dtype=np.int64)
 
     @property
     def arrays(self) -> tuple:
@@ -381,14 +413,14 @@ class UniformGrid:
             return
         self.n_particles = n
         self.sorted_ids = np.zeros(n, dtype=np.int64)
+        self.sorted_positions = np.zeros((n, 3))
         self.cell_of = np.zeros(n, dtype=np.int64)
         if not self.dense:
             self.sorted_keys = np.zeros(n, dtype=np.int64)
             self._keys = np.zeros(n, dtype=np.int64)
             if not self._fixed_table:
                 size = _power_of_two_at_least(max(2 * n, 1))
-                _check_memory("positions", size + 1, f"a hash table of {size} buckets for {n} particles")
-                self._set_table(size)
+                self._set_table(size, "positions", f"a hash table of {size} buckets for {n} particles")
 
     def build(self, positions: np.ndarray) -> "UniformGrid":
         """Sort the particles by cell (no allocation when N is unchanged).
@@ -408,17 +440,12 @@ class UniformGrid:
             positions = _validate.points("positions", positions)
         positions = np.ascontiguousarray(positions)
         self._resize(positions.shape[0])
-        if self.dense:
-            bad = _dense_cells(positions, self.origin, self.inv_cell, self.dims, MAX_CELL_COORDINATE,
-                               self.cell_of)
-        else:
-            bad = _hashed_cells(positions, self.origin, self.inv_cell, self.table_mask, MAX_CELL_COORDINATE,
-                                self.cell_of, self._keys)
+        with _threads_for(positions.shape[0]):
+            bad = _counting_sort(positions, self.origin, self.inv_cell, self.dense, self.dims, self.table_mask,
+                                 MAX_CELL_COORDINATE, self.cell_of, self._keys, self.cell_start, self._chunk_start,
+                                 self.sorted_ids, self.sorted_positions, self.sorted_keys)
         if bad:
             _raise_bad_positions(positions, self.origin, self.inv_cell)
-        _counting_sort(self.cell_of, self.cell_start, self.sorted_ids)
-        if not self.dense:
-            _gather_sorted_keys(self._keys, self.sorted_ids, self.sorted_keys)
         return self
 
     def inverse_order(self, out: np.ndarray | None = None) -> np.ndarray:
@@ -445,60 +472,155 @@ def _raise_bad_positions(positions: np.ndarray, origin: np.ndarray, inv_cell: fl
 # pairs() and query()
 # ----------------------------------------------------------------------------------------------
 
+#: Partners the first scan of ``pairs`` keeps per slot (slots with more are scanned again).
+PAIR_BUFFER = 4
+
+
 @numba.njit(cache=True, inline="always")
-def _emit(a, b, slot_offset, found, write, rows):
-    if write:
-        rows[slot_offset + found, 0] = min(a, b)
-        rows[slot_offset + found, 1] = max(a, b)
+def _row_partners(x, y, z, start, end, sorted_positions, radius2, sorted_ids, out, offset, capacity, found):
+    """Append the ids of slots ``[start, end)`` closer than the radius; returns the new count."""
+    for t in range(start, end):
+        dx = sorted_positions[t, 0] - x
+        dy = sorted_positions[t, 1] - y
+        dz = sorted_positions[t, 2] - z
+        if dx * dx + dy * dy + dz * dz < radius2:
+            if found < capacity:
+                out[offset + found] = sorted_ids[t]
+            found += 1
+    return found
+
+
+@numba.njit(cache=True, inline="always")
+def _slot_partners(s, sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                   sorted_ids, sorted_keys, out, offset, capacity):
+    """Ids of the partners of slot ``s`` on the half stencil; the first ``capacity`` are written
+    to ``out[offset:]``; returns how many there are.
+
+    The pair of slots (s, t) is tested from the lower slot when both share a cell, and otherwise
+    from the cell whose offset to the other is lexicographically positive: exactly once.
+    """
+    x, y, z = sorted_positions[s, 0], sorted_positions[s, 1], sorted_positions[s, 2]
+    found = 0
+    if dense:
+        cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
+        for row in range(4, DENSE_NEIGHBOUR_ROWS):  # row 4 is (0, 0), rows 5..8 the forward ones
+            start, end = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
+            found = _row_partners(x, y, z, s + 1 if row == 4 else start, end, sorted_positions, radius2,
+                                  sorted_ids, out, offset, capacity, found)
+    else:
+        cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
+        for neighbour in range(13, HASHED_NEIGHBOUR_CELLS):  # own cell, then the 13 forward cells
+            start, end, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
+            for t in range(s + 1 if neighbour == 13 else start, end):
+                if sorted_keys[t] != key:
+                    continue
+                dx = sorted_positions[t, 0] - x
+                dy = sorted_positions[t, 1] - y
+                dz = sorted_positions[t, 2] - z
+                if dx * dx + dy * dy + dz * dz < radius2:
+                    if found < capacity:
+                        out[offset + found] = sorted_ids[t]
+                    found += 1
+    return found
 
 
 @numba.njit(parallel=True, cache=True)
-def _scan_pairs(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
-                sorted_ids, sorted_keys, write, slot_counts, slot_offsets, rows):
-    """Half-stencil scan in cell order: count (``write`` False) or write the pairs of every slot.
-
-    A pair (s, t) of slots is tested from the lower slot when both share a cell and from the
-    cell whose offset to the other is lexicographically positive otherwise, so exactly once.
-    """
+def _scan_pairs_hashed(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                       sorted_ids, sorted_keys, counts, buffer):
+    """Count every slot's partners; keep up to ``PAIR_BUFFER`` of them in ``buffer`` (N * PAIR_BUFFER,)."""
+    capacity = buffer.shape[0] // max(sorted_positions.shape[0], 1)
     for s in prange(sorted_positions.shape[0]):
-        x, y, z = sorted_positions[s, 0], sorted_positions[s, 1], sorted_positions[s, 2]
+        counts[s] = _slot_partners(s, sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask,
+                                   cell_start, sorted_ids, sorted_keys, buffer, s * capacity, capacity)
+
+
+@numba.njit(parallel=True, cache=True)
+def _scan_pairs_dense(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                      sorted_ids, sorted_keys, counts, buffer):
+    """The dense version of ``_scan_pairs_hashed``, cell by cell: the five half-stencil rows
+    ((0,0) from the next slot on, (0,+1), (+1,-1), (+1,0), (+1,+1)) are looked up once per cell,
+    not once per particle, and x slabs run in parallel."""
+    capacity = buffer.shape[0] // max(sorted_positions.shape[0], 1)
+    d0, d1, d2 = dims[0], dims[1], dims[2]
+    for cx in prange(d0):
+        for cy in range(d1):
+            base = (cx * d1 + cy) * d2  # first cell of row (cx, cy)
+            ahead = base + d1 * d2  # first cell of row (cx + 1, cy)
+            for cz in range(d2):
+                first, last = cell_start[base + cz], cell_start[base + cz + 1]
+                if first == last:
+                    continue
+                low, high = max(cz - 1, 0), min(cz + 1, d2 - 1) + 1
+                own_end = cell_start[base + high]
+                a0 = a1 = b0 = b1 = c0 = c1 = e0 = e1 = 0
+                if cy + 1 < d1:
+                    a0, a1 = cell_start[base + d2 + low], cell_start[base + d2 + high]
+                if cx + 1 < d0:
+                    if cy > 0:
+                        b0, b1 = cell_start[ahead - d2 + low], cell_start[ahead - d2 + high]
+                    c0, c1 = cell_start[ahead + low], cell_start[ahead + high]
+                    if cy + 1 < d1:
+                        e0, e1 = cell_start[ahead + d2 + low], cell_start[ahead + d2 + high]
+                for s in range(first, last):
+                    x, y, z = sorted_positions[s, 0], sorted_positions[s, 1], sorted_positions[s, 2]
+                    offset = s * capacity
+                    found = _row_partners(x, y, z, s + 1, own_end, sorted_positions, radius2, sorted_ids,
+                                          buffer, offset, capacity, 0)
+                    found = _row_partners(x, y, z, a0, a1, sorted_positions, radius2, sorted_ids, buffer, offset,
+                                          capacity, found)
+                    found = _row_partners(x, y, z, b0, b1, sorted_positions, radius2, sorted_ids, buffer, offset,
+                                          capacity, found)
+                    found = _row_partners(x, y, z, c0, c1, sorted_positions, radius2, sorted_ids, buffer, offset,
+                                          capacity, found)
+                    counts[s] = _row_partners(x, y, z, e0, e1, sorted_positions, radius2, sorted_ids, buffer,
+                                              offset, capacity, found)
+
+
+@numba.njit(parallel=True, cache=True)
+def _bounds(positions, chunk_bounds):
+    """Per-axis min and max of ``positions`` (N >= 1) in float64 and how many rows are not finite.
+
+    ``chunk_bounds`` (K, 6) holds each fixed chunk's (min, max); min/max are exact, so the result is
+    the same for any thread count.
+    """
+    n, chunks = positions.shape[0], chunk_bounds.shape[0]
+    bad = 0
+    for k in prange(chunks):
+        lx = ly = lz = math.inf
+        hx = hy = hz = -math.inf
+        for i in range(k * n // chunks, (k + 1) * n // chunks):
+            x, y, z = float(positions[i, 0]), float(positions[i, 1]), float(positions[i, 2])
+            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+                bad += 1
+                continue
+            lx, ly, lz = min(lx, x), min(ly, y), min(lz, z)
+            hx, hy, hz = max(hx, x), max(hy, y), max(hz, z)
+        chunk_bounds[k, 0], chunk_bounds[k, 1], chunk_bounds[k, 2] = lx, ly, lz
+        chunk_bounds[k, 3], chunk_bounds[k, 4], chunk_bounds[k, 5] = hx, hy, hz
+    return bad
+
+
+@numba.njit(parallel=True, cache=True)
+def _gather_rows(sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start, sorted_ids,
+                 sorted_keys, counts, buffer, offsets, rows):
+    """Lay the pairs out in slot order as rows (min id, max id); crowded slots are scanned again."""
+    capacity = buffer.shape[0] // max(sorted_positions.shape[0], 1)
+    for s in prange(sorted_positions.shape[0]):
+        source, start = buffer, s * capacity
+        if counts[s] > capacity:  # the overflow partners go to column 1 first, then get sorted out
+            _slot_partners(s, sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
+                           sorted_ids, sorted_keys, rows[:, 1], offsets[s], counts[s])
+            source, start = rows[:, 1], offsets[s]
         a = sorted_ids[s]
-        offset = slot_offsets[s] if write else 0
-        found = 0
-        if dense:
-            cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
-            for row in range(4, DENSE_NEIGHBOUR_ROWS):  # rows 4..8: (0,0) then forward rows
-                start, end = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
-                if row == 4:
-                    start = s + 1  # own row: later slots of this cell and the cz+1 cell
-                for t in range(start, end):
-                    dx = sorted_positions[t, 0] - x
-                    dy = sorted_positions[t, 1] - y
-                    dz = sorted_positions[t, 2] - z
-                    if dx * dx + dy * dy + dz * dz < radius2:
-                        _emit(a, sorted_ids[t], offset, found, write, rows)
-                        found += 1
-        else:
-            cx, cy, cz = hashed_cell(x, y, z, origin, inv_cell)
-            for neighbour in range(13, HASHED_NEIGHBOUR_CELLS):  # own cell, then 13 forward cells
-                start, end, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
-                if neighbour == 13:
-                    start = s + 1
-                for t in range(start, end):
-                    if sorted_keys[t] != key:
-                        continue
-                    dx = sorted_positions[t, 0] - x
-                    dy = sorted_positions[t, 1] - y
-                    dz = sorted_positions[t, 2] - z
-                    if dx * dx + dy * dy + dz * dz < radius2:
-                        _emit(a, sorted_ids[t], offset, found, write, rows)
-                        found += 1
-        if not write:
-            slot_counts[s] = found
+        for m in range(counts[s]):
+            b = source[start + m]
+            rows[offsets[s] + m, 0] = min(a, b)
+            rows[offsets[s] + m, 1] = max(a, b)
 
 
 @numba.njit(cache=True)
 def _exclusive_prefix_sum(counts, offsets):
+    """``offsets[k] = sum(counts[:k])``; returns the total."""
     total = 0
     for k in range(counts.shape[0]):
         offsets[k] = total
@@ -506,54 +628,146 @@ def _exclusive_prefix_sum(counts, offsets):
     return total
 
 
-@numba.njit(cache=True)
-def _sort_rows_by_first(rows, n_particles, row_start, out):
-    """Stable counting sort of ``rows`` by column 0 into ``out``; ``row_start`` (N+1,)."""
-    row_start[:] = 0
-    for m in range(rows.shape[0]):
-        row_start[rows[m, 0] + 1] += 1
-    for i in range(n_particles):
-        row_start[i + 1] += row_start[i]
-    cursor = row_start[:-1].copy()
-    for m in range(rows.shape[0]):
-        target = cursor[rows[m, 0]]
-        out[target, 0] = rows[m, 0]
-        out[target, 1] = rows[m, 1]
-        cursor[rows[m, 0]] = target + 1
+#: Bits per pass of the radix sort of the pair rows (2^10 counters stay in L1 cache).
+RADIX_BITS = 10
 
 
 @numba.njit(parallel=True, cache=True)
-def _sort_segments(out, row_start):
-    """Insertion-sort column 1 inside each first-index segment (segments are a few rows)."""
-    for i in prange(row_start.shape[0] - 1):
-        for m in range(row_start[i] + 1, row_start[i + 1]):
-            value = out[m, 1]
-            k = m - 1
-            while k >= row_start[i] and out[k, 1] > value:
-                out[k + 1, 1] = out[k, 1]
-                k -= 1
-            out[k + 1, 1] = value
+def _radix_pass(source, target, shift, chunk_counts):
+    """One stable pass of the row sort on digit ``(first >> shift) & (2^RADIX_BITS - 1)``.
+
+    Fixed chunks of rows count digits in their own row of ``chunk_counts`` (K, 2^RADIX_BITS) and
+    scatter in parallel, chunk k's rows of a digit after chunk k-1's: the serial stable order.
+    """
+    m_rows, chunks = source.shape[0], chunk_counts.shape[0]
+    mask = chunk_counts.shape[1] - 1
+    for k in prange(chunks):
+        row = chunk_counts[k]
+        row[:] = 0
+        for m in range(k * m_rows // chunks, (k + 1) * m_rows // chunks):
+            row[(source[m, 0] >> shift) & mask] += 1
+    total = 0
+    for digit in range(mask + 1):
+        for k in range(chunks):
+            count = chunk_counts[k, digit]
+            chunk_counts[k, digit] = total
+            total += count
+    for k in prange(chunks):
+        row = chunk_counts[k]
+        for m in range(k * m_rows // chunks, (k + 1) * m_rows // chunks):
+            digit = (source[m, 0] >> shift) & mask
+            target[row[digit], 0] = source[m, 0]
+            target[row[digit], 1] = source[m, 1]
+            row[digit] += 1
 
 
-def _grid_for(positions: np.ndarray, cell_size: float) -> UniformGrid:
-    """A grid over the bounding box of ``positions``: dense if its table is O(N), else hashed."""
-    low = positions.min(axis=0).astype(np.float64)
-    high = positions.max(axis=0).astype(np.float64)
+@numba.njit(parallel=True, cache=True)
+def _sort_seconds(rows, chunks):
+    """Insertion-sort the second ids inside each run of equal first ids (runs are a few rows);
+    fixed chunks of rows, each starting at a run boundary, run in parallel."""
+    m_rows = rows.shape[0]
+    for k in prange(chunks):
+        start, end = k * m_rows // chunks, (k + 1) * m_rows // chunks
+        while 0 < start < m_rows and rows[start, 0] == rows[start - 1, 0]:
+            start += 1  # the run that straddles the boundary belongs to the previous chunk
+        while 0 < end < m_rows and rows[end, 0] == rows[end - 1, 0]:
+            end += 1
+        for m in range(start + 1, end):
+            first, second = rows[m, 0], rows[m, 1]
+            j = m - 1
+            while j >= start and rows[j, 0] == first and rows[j, 1] > second:
+                rows[j + 1, 1] = rows[j, 1]
+                j -= 1
+            rows[j + 1, 1] = second
+
+
+def _sort_rows(rows: np.ndarray, n_particles: int) -> np.ndarray:
+    """Sort pair rows (first < n_particles) lexicographically; returns the sorted array.
+
+    LSD radix sort on the first id, ``RADIX_BITS`` per pass: a pass reads the rows in order and
+    appends them to 2^RADIX_BITS buckets, so its writes stream (a counting sort on the whole id
+    would scatter every row to a random place in memory).  Stable, so the rows of one first id
+    keep their scan order; ``_sort_seconds`` then orders their second ids.
+    """
+    n_particles = max(n_particles, 1)
+    spare = np.empty_like(rows)
+    chunk_counts = np.empty((SORT_CHUNKS, 1 << RADIX_BITS), dtype=np.int64)
+    shift = 0
+    while shift == 0 or (n_particles - 1) >> shift:
+        _radix_pass(rows, spare, shift, chunk_counts)
+        rows, spare = spare, rows
+        shift += RADIX_BITS
+    _sort_seconds(rows, SORT_CHUNKS)
+    return rows
+
+
+def fitted_grid(positions, cell_size: float) -> UniformGrid:
+    """A grid over the bounding box of ``positions``, built: dense when its table has at most
+    ``4 N + 4096`` cells, hashed otherwise (so memory stays O(N) for sparse clouds).
+
+    Parameters
+    ----------
+    positions : ndarray (N, 3) float32 or float64
+        Points (m), finite.
+    cell_size : float
+        Cell edge (m), > 0.
+    """
+    positions = _checked_positions(positions)
+    cell_size = _validate.positive("cell_size", cell_size)
+    chunk_bounds = np.empty((16, 6))
+    with _threads_for(positions.shape[0]):
+        if positions.shape[0] == 0 or _bounds(positions, chunk_bounds):
+            _validate.points("positions", positions)  # raises, naming the first bad row
+            chunk_bounds[:] = 0.0
+    low, high = chunk_bounds[:, :3].min(axis=0), chunk_bounds[:, 3:].max(axis=0)
     spans = (high - low) / cell_size
     if spans.max() >= MAX_CELL_COORDINATE:
         raise ConfigError(f"positions span {spans.max():.3g} cells of {cell_size:.3g} m, more than "
                           f"{MAX_CELL_COORDINATE:.3g}: the radius is too small for this domain")
     dims = np.floor(spans).astype(np.int64) + 1
-    n = positions.shape[0]
-    if float(dims[0]) * float(dims[1]) * float(dims[2]) <= 4 * n + 4096:
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) <= 4 * positions.shape[0] + 4096:
         grid = UniformGrid(cell_size, origin=low, dims=dims)
     else:
         grid = UniformGrid(cell_size, origin=low)
     return grid.build(positions)
 
 
+def _checked_positions(positions) -> np.ndarray:
+    """(N, 3) float32/float64 C-contiguous; finiteness is checked by the kernels that read it."""
+    positions = np.asarray(positions)
+    if positions.dtype not in _validate.FLOAT_DTYPES or positions.ndim != 2 or positions.shape[1] != 3:
+        positions = _validate.points("positions", positions)
+    return np.ascontiguousarray(positions)
+
+
+def grid_pairs(grid: UniformGrid, radius: float) -> np.ndarray:
+    """All pairs closer than ``radius`` among the particles of a built grid (see ``pairs``).
+
+    Reads ``grid.sorted_positions``, the positions at the last build.  Needs
+    ``grid.cell_size >= radius * (1 + CELL_MARGIN)``.
+    """
+    radius = _validate.positive("radius", radius)
+    if radius * (1.0 + CELL_MARGIN) > grid.cell_size:
+        raise ConfigError(f"radius must be <= cell_size / (1 + {CELL_MARGIN:g}) = "
+                          f"{grid.cell_size / (1.0 + CELL_MARGIN):.6g} m for this grid (got {radius!r})")
+    n = grid.n_particles
+    counts = np.empty(n, dtype=np.int64)
+    buffer = np.empty(n * PAIR_BUFFER, dtype=np.int64)
+    scan = (grid.sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
+            grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys, counts, buffer)
+    with _threads_for(n):
+        if n:
+            (_scan_pairs_dense if grid.dense else _scan_pairs_hashed)(*scan)
+        offsets = np.empty(n, dtype=np.int64)
+        rows = np.empty((_exclusive_prefix_sum(counts, offsets), 2), dtype=np.int64)
+        _gather_rows(*scan, offsets, rows)
+        return _sort_rows(rows, n)
+
+
 def pairs(positions, radius: float) -> np.ndarray:
     """All pairs of points closer than ``radius``: ``|x_i - x_j| < radius``.
+
+    ``fitted_grid`` (build) then ``grid_pairs`` (scan) with cells of ``radius * (1 + CELL_MARGIN)``.
 
     Parameters
     ----------
@@ -568,28 +782,9 @@ def pairs(positions, radius: float) -> np.ndarray:
         Each pair once as ``(i, j)`` with ``i < j``; rows sorted lexicographically.  The same
         array for any thread count.
     """
-    positions = _validate.points("positions", positions)
+    positions = _checked_positions(positions)
     radius = _validate.positive("radius", radius)
-    n = positions.shape[0]
-    if n < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    grid = _grid_for(positions, radius * (1.0 + CELL_MARGIN))
-    sorted_positions = np.empty((n, 3), dtype=np.float64)
-    permute(positions.astype(np.float64, copy=False), grid.sorted_ids, sorted_positions)
-    counts = np.empty(n, dtype=np.int64)
-    offsets = np.empty(n, dtype=np.int64)
-    unsorted = np.empty((0, 2), dtype=np.int64)
-    scan = (sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
-            grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys)
-    _scan_pairs(*scan, False, counts, offsets, unsorted)
-    total = _exclusive_prefix_sum(counts, offsets)
-    unsorted = np.empty((total, 2), dtype=np.int64)
-    _scan_pairs(*scan, True, counts, offsets, unsorted)
-    result = np.empty((total, 2), dtype=np.int64)
-    row_start = np.empty(n + 1, dtype=np.int64)
-    _sort_rows_by_first(unsorted, n, row_start, result)
-    _sort_segments(result, row_start)
-    return result
+    return grid_pairs(fitted_grid(positions, radius * (1.0 + CELL_MARGIN)), radius)
 
 
 @numba.njit(parallel=True, cache=True)
@@ -625,5 +820,6 @@ def query(positions, point, radius: float) -> np.ndarray:
     point = _validate.vector("point", point)
     radius = _validate.positive("radius", radius)
     inside = np.empty(positions.shape[0], dtype=np.bool_)
-    _within(positions.astype(np.float64, copy=False), point[0], point[1], point[2], radius * radius, inside)
+    with _threads_for(positions.shape[0]):
+        _within(positions.astype(np.float64, copy=False), point[0], point[1], point[2], radius * radius, inside)
     return np.flatnonzero(inside).astype(np.int64)

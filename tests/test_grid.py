@@ -19,13 +19,16 @@ def brute_pairs(positions, radius):
     """O(N^2) reference with the same float64 arithmetic: |xi - xj|^2 < radius^2, i < j."""
     x = np.asarray(positions, dtype=np.float64)
     n = x.shape[0]
-    if n < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    d2 = np.zeros((n, n))
-    for k in range(3):  # summed in the same order as the kernel (x, then y, then z)
-        d2 = d2 + (x[:, None, k] - x[None, :, k]) ** 2
-    i, j = np.nonzero(np.triu(d2 < radius * radius, 1))
-    return np.stack([i, j], axis=1).astype(np.int64)
+    rows = [np.zeros((0, 2), dtype=np.int64)]
+    for start in range(0, n, 500):  # blocks of rows keep the distance matrix small
+        block = x[start:start + 500]
+        d2 = np.zeros((len(block), n))
+        for k in range(3):  # summed in the kernel's order: x, then y, then z
+            d2 = d2 + (block[:, None, k] - x[None, :, k]) ** 2
+        i, j = np.nonzero(d2 < radius * radius)
+        keep = start + i < j
+        rows.append(np.stack([start + i[keep], j[keep]], axis=1).astype(np.int64))
+    return np.concatenate(rows)
 
 
 def assert_pairs_equal(positions, radius):
@@ -251,3 +254,14 @@ def test_same_output_for_one_and_two_threads():
         digests.append(done.stdout.split())
     assert digests[0] == digests[1]
     assert int(digests[0][1]) > 1000
+
+
+def test_grid_pairs_on_a_callers_grid_with_points_outside_the_box():
+    rng = np.random.default_rng(10)
+    positions = rng.random((1200, 3)) * 3.0 - 1.0  # a third of the points outside the [0, 1]^3 box
+    box = grid.UniformGrid(0.1001, origin=(0, 0, 0), dims=(10, 10, 10)).build(positions)
+    np.testing.assert_array_equal(grid.grid_pairs(box, 0.1), brute_pairs(positions, 0.1))
+    hashed = grid.UniformGrid(0.1001).build(positions)
+    np.testing.assert_array_equal(grid.grid_pairs(hashed, 0.1), brute_pairs(positions, 0.1))
+    with pytest.raises(ConfigError, match="radius must be <="):
+        grid.grid_pairs(box, 0.1001)

@@ -6,14 +6,14 @@ named keys (:meth:`Viewer.key`) and mouse events, and ask it to draw into a fram
 (:meth:`Viewer.render`).  The pyglet window (``viewer.window``) and the headless EGL runner
 (``viewer.headless``) are both thin wrappers, so tests drive exactly what a user drives.
 
-Picking (Ctrl + left drag) pulls the item under the cursor towards the cursor ray with a
-critically damped spring: before every physics step the picked row of ``scene.velocities`` gets
-``dv = dt * (omega^2 (target - x) - 2 omega v)`` (omega = 12 rad/s), which the position-based
-scenes carry through their prediction step like any other velocity.
+Picking (Ctrl + left drag) pulls the item under the cursor towards the point on the cursor ray
+at the depth where it was grabbed, with a critically damped spring applied before every physics
+step through the scene's state arrays (:func:`pull_item`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -37,18 +37,22 @@ COMPILE_NOTICE = ("Building the scene. The first run compiles physim's Numba ker
                   "later runs load them from the cache.")
 PICK_OMEGA = 12.0  # rad/s: the picking spring's natural frequency
 
-HELP = """\
-Controls
-  left drag          orbit            right drag     pan
-  scroll             zoom             F              frame the scene
-  Ctrl + left drag   grab and pull a particle, ball or cloth vertex
-  1 / 2 / 3          granular / cradle / cloth
-  R                  reset the scene
-  Space or P         pause / resume
-  N or .             single step (while paused)
-  + / -              change the scene's main parameter
-  S                  screenshot (PNG)
-  H                  this help"""
+HELP = "\n".join("\t".join(row) for row in (
+    ("Controls", ""),
+    ("left drag", "orbit"),
+    ("right drag", "pan"),
+    ("scroll", "zoom"),
+    ("F", "frame the scene"),
+    ("Ctrl + left drag", "grab and pull a particle, ball or cloth vertex"),
+    ("1 / 2 / 3", "granular / cradle / cloth"),
+    ("R", "reset the scene"),
+    ("Space or P", "pause / resume"),
+    ("N or .", "single step (while paused)"),
+    ("+ / -", "change the scene's main parameter"),
+    ("S", "screenshot (PNG)"),
+    ("H", "this help"),
+    ("Esc", "quit"),
+))
 
 
 # --- the main parameter of each scene (the +/- keys) ------------------------------------------
@@ -85,6 +89,32 @@ PARAMETERS = {
     "cradle": MainParameter("lifted balls", lambda s: str(s.params["lifted"]), _change_lifted),
     "cloth": MainParameter("wind", lambda s: f"{float(np.linalg.norm(s.wind)):.2f} m/s", _change_wind),
 }
+
+
+def pull_item(scene, index: int, target: np.ndarray, dt: float) -> None:
+    """Pull item ``index`` towards ``target`` (3,) m for one step of ``dt`` s, in its state arrays.
+
+    A critically damped spring of natural frequency ``PICK_OMEGA``, written for how each scene
+    stores its state:
+
+    * particles (granular, cloth: ``positions``/``velocities`` are views of the state): the
+      position closes the fraction ``1 - exp(-omega dt)`` of the gap and the velocity is damped
+      by ``exp(-omega dt)``.  Moving the position, not only the velocity, is what lets a single
+      cloth vertex drag its inextensible neighbours; the position-based solvers then spread it.
+    * the cradle (state: pendulum angles; ``velocities`` are recomputed): the spring
+      acceleration ``omega^2 (target - x) - 2 omega v`` is projected on the swing direction
+      t = (cos theta, sin theta, 0): ``angular_velocity += dt (a . t) / L``.
+    """
+    position, velocity = scene.positions[index], scene.velocities[index]
+    if hasattr(scene, "angular_velocities"):
+        theta = float(scene.angles[index])
+        tangent = np.array([np.cos(theta), np.sin(theta), 0.0])
+        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity
+        scene.angular_velocities[index] += dt * float(pull @ tangent) / scene.model.length
+    else:
+        decay = np.exp(-PICK_OMEGA * dt)
+        scene.positions[index] = position + (1.0 - decay) * (target - position)
+        scene.velocities[index] = decay * velocity
 
 
 def default_factory(name: str) -> Callable[..., object]:
@@ -135,6 +165,11 @@ class Viewer:
         self.physics_ms = 0.0
         self.render_ms = 0.0
         self.alpha = 0.0
+        self.aspect = 16 / 9  # of the last frame drawn (for F)
+        self._hud_refreshed = -1.0
+        self.screenshot_requested = False
+        #: Reads a drawn frame as an image; the window replaces it (see viewer.window).
+        self.frame_reader: Callable[[moderngl.Framebuffer, tuple[int, int]], Image.Image] = read_image
         self.last_frame: tuple[moderngl.Framebuffer, tuple[int, int]] | None = None
 
     # --- scenes ---------------------------------------------------------------------------
@@ -152,7 +187,7 @@ class Viewer:
         self.current = snapshot(scene.draw())
         self.previous = self.current
         self.renderer.clear_batches()
-        self.renderer.set_ground(*self.current.bounds())
+        self.renderer.place_ground(self.current)
         self.stepper.reset()
         self.grab = None
         self.alpha = 0.0
@@ -164,8 +199,16 @@ class Viewer:
         self.status = "reset"
 
     def frame_scene(self) -> None:
-        """Point the camera at everything the scene draws."""
-        self.camera.frame(*self.current.bounds())
+        """Point the camera at everything the scene draws, except floor slabs (solid boxes
+        less than 5 % as tall as they are wide), which would make the scene itself small."""
+        slabs_left_out = []
+        for batch in self.current.boxes:
+            size = np.asarray(batch.max) - np.asarray(batch.min)
+            flat = (~np.asarray(batch.wire)) & (size[:, 1] < 0.05 * np.maximum(size[:, 0], size[:, 2]))
+            if not np.all(flat):
+                slabs_left_out.append(dataclasses.replace(batch, min=batch.min[~flat], max=batch.max[~flat]))
+        shown = dataclasses.replace(self.current, boxes=slabs_left_out)
+        self.camera.frame(*shown.bounds(), aspect=self.aspect)
 
     def change_parameter(self, direction: int) -> None:
         """+1 / -1: change the scene's main parameter (see :data:`PARAMETERS`)."""
@@ -213,6 +256,7 @@ class Viewer:
     # --- input ------------------------------------------------------------------------------
     def key(self, name: str) -> None:
         """Handle a key by name: '1'..'3', 'r', 'space', 'p', 'n', '.', 'h', '+', '-', 's', 'f'."""
+        self._hud_refreshed = -1.0  # show the key's effect in the next frame
         if name in SCENE_KEYS:
             self.load_scene(SCENE_KEYS[name])
         elif name == "r":
@@ -228,7 +272,7 @@ class Viewer:
         elif name in ("+", "-"):
             self.change_parameter(+1 if name == "+" else -1)
         elif name == "s":
-            self.status = f"saved {self.screenshot()}"
+            self.screenshot_requested = True  # taken right after the next frame is drawn
         elif name == "f":
             self.frame_scene()
 
@@ -273,11 +317,7 @@ class Viewer:
         if self.grab is None:
             return
         origin, direction = self.grab["ray"]
-        index = self.grab["index"]
-        target = origin + self.grab["depth"] * direction
-        position, velocity = self.scene.positions[index], self.scene.velocities[index]
-        pull = PICK_OMEGA ** 2 * (target - position) - 2.0 * PICK_OMEGA * velocity
-        self.scene.velocities[index] = velocity + dt * pull
+        pull_item(self.scene, self.grab["index"], origin + self.grab["depth"] * direction, dt)
 
     # --- drawing ----------------------------------------------------------------------------
     def counts(self) -> str:
@@ -291,9 +331,9 @@ class Viewer:
             parts.append(f"capsules {capsules}")
         for mesh in self.current.meshes:
             parts.append(f"mesh {len(mesh.vertices)} vertices, {len(mesh.triangles)} triangles")
-        constraints = getattr(self.scene, "n_constraints", None)
-        if constraints is not None:
-            parts.append(f"constraints {int(constraints)}")
+        pairs = getattr(getattr(self.scene, "model", None), "pairs", None)  # the cloth's distance constraints
+        if pairs is not None:
+            parts.append(f"constraints {len(pairs)}")
         return " | ".join(parts)
 
     def hud_text(self) -> str:
@@ -313,11 +353,15 @@ class Viewer:
     def render(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], hud: bool = True) -> None:
         """Draw the current frame (positions interpolated by alpha) into ``framebuffer``."""
         started = time.perf_counter()
+        self.aspect = size[0] / max(size[1], 1)
         self.renderer.draw_calls = 0
         shown = self.current if self.paused else interpolate(self.previous, self.current, self.alpha)
         self.renderer.render(shown, self.camera, framebuffer, size)
         if hud:
-            self.hud.set_text(self.hud_text())
+            # Rasterising text costs milliseconds: refresh the figures 4 times a second.
+            if started - self._hud_refreshed > 0.25 or self.hud.text is None:
+                self.hud.set_text(self.hud_text())
+                self._hud_refreshed = started
             self.renderer.draw_overlay(self.hud.texture, self.hud.rectangle(size, "top-left"))
             if self.show_help:
                 self.help_panel.set_text(HELP)
@@ -325,6 +369,9 @@ class Viewer:
         self.ctx.finish()
         self.render_ms = 1e3 * (time.perf_counter() - started)
         self.last_frame = (framebuffer, size)
+        if self.screenshot_requested:
+            self.screenshot_requested = False
+            self.status = f"saved {self.screenshot()}"
 
     def render_message(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], text: str) -> None:
         """A plain frame with ``text`` in the middle (the start-up notice)."""
@@ -337,5 +384,5 @@ class Viewer:
         """Save the last rendered frame as PNG (default ``screenshot_<scene>_<step>.png``)."""
         framebuffer, size = self.last_frame
         path = Path(path or f"screenshot_{self.scene_name}_{self.scene.steps:06d}.png")
-        read_image(framebuffer, size).save(path)
+        self.frame_reader(framebuffer, size).save(path)
         return path
