@@ -130,9 +130,9 @@ def _check_memory(name: str, entries: int, detail: str) -> None:
 
 
 @contextlib.contextmanager
-def _threads_for(n: int):
-    """Run the enclosed kernels on one thread when ``n < PARALLEL_THRESHOLD``."""
-    if n >= PARALLEL_THRESHOLD:
+def _threads_for(n: int, threshold: int = PARALLEL_THRESHOLD):
+    """Run the enclosed kernels on one thread when ``n < threshold`` (default PARALLEL_THRESHOLD)."""
+    if n >= threshold:
         yield
         return
     previous = numba.get_num_threads()

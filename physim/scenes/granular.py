@@ -38,7 +38,6 @@ See docs/physics/granular.md for the equations, the stability limits and the mea
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass
 
@@ -50,7 +49,8 @@ from .. import _validate
 from ..collide import contact_sphere_capsule, contact_sphere_in_aabb, contact_sphere_sphere
 from ..draw import Boxes, Capsules, DrawList, Spheres
 from ..errors import ConfigError
-from ..grid import CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, dense_cell, dense_neighbour_range
+from ..grid import (CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, _threads_for, dense_cell,
+                    dense_neighbour_range)
 from ..integrators import METHODS, coefficients
 from .base import Scene
 
@@ -85,7 +85,8 @@ OBSTACLE_WEIGHT = 8
 #: MAX_STABILIZATION) until no particle overlap exceeds STABILIZATION_TOLERANCE r.
 STABILIZATION_TOLERANCE = 0.01
 MAX_STABILIZATION = 4
-#: Below this many active particles a step runs on one thread (see ``_threads_for``).
+#: Below this many active particles a step runs on one thread: a parallel launch costs more
+#: than the work.  Results do not depend on the thread count either way.
 PARALLEL_THRESHOLD = 1000
 #: Obstacle contacts per particle: the container, the two cylinders, the emitter.
 _CONTAINER, _EMITTER = 0, 3
@@ -958,7 +959,7 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
         return
     half_skin = 0.5 * model.skin
     done = 0
-    with _threads_for(n):
+    with _threads_for(n, PARALLEL_THRESHOLD):  # small scenes: one thread, see PARALLEL_THRESHOLD
         while done < model.substeps:
             fresh = False
             if state.neighbours_valid[0] == 0:
@@ -969,21 +970,6 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
             done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
             if done < model.substeps:
                 state.neighbours_valid[0] = 0
-
-
-@contextlib.contextmanager
-def _threads_for(n: int):
-    """Run small scenes on one thread: below PARALLEL_THRESHOLD particles a parallel launch
-    costs more than the work.  Results do not depend on the thread count either way."""
-    if n >= PARALLEL_THRESHOLD:
-        yield
-        return
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(threads)
 
 
 def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int:
