@@ -985,8 +985,11 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
     args = (workspace.neighbours, workspace.neighbour_counts, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
             model.pair_damping, model.wall_damping, model.pair_tangential, model.wall_tangential,
             model.friction, *obstacle_args(model))
+    # The first K n rows of the flat history as (K, n, 3): contiguous, as the kernels need.  Its
+    # layout changes when n does, which is harmless: every emission restarts the history.
+    work = state.work.reshape(-1)[: state.work.shape[0] * n * 3].reshape(state.work.shape[0], n, 3)
     return _dem_substeps(method.kernel(n), dem_accelerations, args, x[:n], v[:n], coefficients(h, x.dtype),
-                         state.work[:, :n], state.integrator_steps, state.reference_positions, h, first,
+                         work, state.integrator_steps, state.reference_positions, h, first,
                          model.substeps, half_skin, fresh)
 
 
