@@ -1,0 +1,330 @@
+"""XPBD distance constraints: graph colouring at build time, coloured in-place solve passes.
+
+A distance constraint ``C = |x_i - x_j| - L`` between particles i and j is solved by XPBD
+(Macklin, Mueller and Chentanez 2016) with the compliance term that keeps the stiffness
+independent of the step::
+
+    alpha_tilde = alpha / h^2                    alpha: compliance (m/N), h: substep (s)
+    dlambda     = -C / (w_i + w_j + alpha_tilde)  w: inverse masses (1/kg)
+    x_i += w_i dlambda n,   x_j -= w_j dlambda n  n = (x_i - x_j) / |x_i - x_j|
+
+Cloth uses the "small steps" scheme (Macklin et al. 2019): one pass per substep and many
+substeps instead of many iterations, so the Lagrange multiplier starts at zero in every pass
+and need not be stored.  ``alpha = 0`` gives a rigid (PBD) constraint.
+
+Why colouring
+-------------
+A Gauss-Seidel pass writes both particles of each constraint, so two constraints that share a
+particle cannot run at the same time.  :func:`build` colours the constraint graph greedily
+(each constraint takes the lowest colour that neither of its particles has used yet) and sorts
+the constraints by colour::
+
+    colour 0  | colour 1  | colour 2 ...        colour_starts = [0, m0, m0 + m1, ...]
+    no two constraints of one colour share a particle
+
+Inside a colour every constraint touches its own two particles only, so the colour runs as one
+parallel loop, in place, with no atomics; the colours run one after the other.  The order of
+the writes inside a colour cannot change the result, so the solve gives the same bits for any
+thread count.  A cloth grid needs 12 colours (each particle has 12 constraints), the least
+possible.
+
+Forces along the same topology (the "springs" model of the cloth scene) gather per particle
+through :func:`incidence` instead: each particle sums the forces of its own constraints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import prange
+
+from . import _validate
+from .errors import ConfigError
+
+
+@dataclass(frozen=True)
+class DistanceConstraints:
+    """Distance constraints sorted by colour.
+
+    Attributes
+    ----------
+    pairs : ndarray (M, 2) int64
+        Particle indices of each constraint.
+    rest_lengths : ndarray (M,) float64
+        Rest length L (m).
+    compliance : ndarray (M,) float64
+        Compliance alpha (m/N), >= 0.
+    colour_starts : ndarray (C+1,) int64
+        Constraints of colour c are ``colour_starts[c]:colour_starts[c+1]``.
+    order : ndarray (M,) int64
+        Position of each constraint in the input: ``pairs == input_pairs[order]``, so callers
+        can sort their own per-constraint data the same way.
+    """
+
+    pairs: np.ndarray
+    rest_lengths: np.ndarray
+    compliance: np.ndarray
+    colour_starts: np.ndarray
+    order: np.ndarray
+
+    @property
+    def n_colours(self) -> int:
+        """Number of independent batches."""
+        return self.colour_starts.shape[0] - 1
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _greedy_colours(pairs, n_particles, words, colours):
+    """Lowest free colour per constraint; ``used`` keeps one bit per colour and particle."""
+    used = np.zeros((n_particles, words), dtype=np.uint64)
+    n_colours = 0
+    for k in range(pairs.shape[0]):
+        i, j = pairs[k, 0], pairs[k, 1]
+        for word in range(words):
+            free = ~(used[i, word] | used[j, word])
+            if free != 0:
+                bit = 0
+                while (free >> np.uint64(bit)) & np.uint64(1) == 0:
+                    bit += 1
+                mask = np.uint64(1) << np.uint64(bit)
+                used[i, word] |= mask
+                used[j, word] |= mask
+                colours[k] = word * 64 + bit
+                n_colours = max(n_colours, colours[k] + 1)
+                break
+    return n_colours
+
+
+def colour(pairs: np.ndarray, n_particles: int) -> np.ndarray:
+    """Greedy colouring of a constraint graph.
+
+    Parameters
+    ----------
+    pairs : ndarray (M, 2) int
+        Particle indices of each constraint, in ``[0, n_particles)``, ``i != j``.
+    n_particles : int
+
+    Returns
+    -------
+    ndarray (M,) int64
+        Colour of each constraint; constraints of one colour share no particle.  At most
+        ``2 d - 1`` colours for a largest particle degree ``d``.
+    """
+    pairs = np.ascontiguousarray(pairs, dtype=np.int64)
+    degree = np.bincount(pairs.reshape(-1), minlength=n_particles).max(initial=0)
+    words = max(1, (2 * int(degree) - 1) // 64 + 1)
+    colours = np.zeros(pairs.shape[0], dtype=np.int64)
+    _greedy_colours(pairs, n_particles, words, colours)
+    return colours
+
+
+def build(pairs, rest_lengths, compliance, n_particles: int) -> DistanceConstraints:
+    """Colour distance constraints into independent batches and sort them by colour.
+
+    Parameters
+    ----------
+    pairs : array_like (M, 2) int
+        Particle indices; each row two different particles in ``[0, n_particles)``.
+    rest_lengths : array_like (M,)
+        Rest lengths (m), > 0.
+    compliance : array_like (M,) or float
+        Compliance alpha (m/N), >= 0 (inverse stiffness; 0 is rigid).
+    n_particles : int
+
+    Returns
+    -------
+    DistanceConstraints
+    """
+    n_particles = _validate.integer("n_particles", n_particles, low=1)
+    pairs = np.asarray(pairs)
+    if pairs.ndim != 2 or pairs.shape[1] != 2 or pairs.dtype.kind not in "iu":
+        raise ConfigError(f"pairs must be an (M, 2) integer array (got shape {pairs.shape}, dtype {pairs.dtype})")
+    pairs = pairs.astype(np.int64)
+    if pairs.size and (pairs.min() < 0 or pairs.max() >= n_particles or np.any(pairs[:, 0] == pairs[:, 1])):
+        raise ConfigError(f"pairs must hold two different particle indices in [0, {n_particles}) per row")
+    m = pairs.shape[0]
+    rest = np.broadcast_to(np.asarray(rest_lengths, dtype=np.float64), (m,)).copy()
+    alpha = np.broadcast_to(np.asarray(compliance, dtype=np.float64), (m,)).copy()
+    if not np.all(np.isfinite(rest)) or np.any(rest <= 0.0):
+        raise ConfigError("rest_lengths must be finite and > 0")
+    if not np.all(np.isfinite(alpha)) or np.any(alpha < 0.0):
+        raise ConfigError("compliance must be finite and >= 0 (m/N)")
+    colours = colour(pairs, n_particles)
+    order = np.argsort(colours, kind="stable")
+    counts = np.bincount(colours, minlength=1)
+    colour_starts = np.zeros(counts.shape[0] + 1, dtype=np.int64)
+    np.cumsum(counts, out=colour_starts[1:])
+    return DistanceConstraints(np.ascontiguousarray(pairs[order]), rest[order], alpha[order], colour_starts,
+                               order.astype(np.int64))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _project_range(start, end, x, inv_mass, pairs, rest_lengths, compliance, inverse_h2):
+    for k in range(start, end):
+        i = pairs[k, 0]
+        j = pairs[k, 1]
+        wi = inv_mass[i]
+        wj = inv_mass[j]
+        w = wi + wj
+        if w == 0.0:
+            continue
+        dx = x[i, 0] - x[j, 0]
+        dy = x[i, 1] - x[j, 1]
+        dz = x[i, 2] - x[j, 2]
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if length == 0.0:
+            continue
+        # dlambda / |d|: the common factor of both corrections along d = x_i - x_j
+        scale = (rest_lengths[k] - length) / ((w + compliance[k] * inverse_h2) * length)
+        si = scale * wi
+        sj = scale * wj
+        x[i, 0] += si * dx
+        x[i, 1] += si * dy
+        x[i, 2] += si * dz
+        x[j, 0] -= sj * dx
+        x[j, 1] -= sj * dy
+        x[j, 2] -= sj * dz
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h2, chunks):
+    """One XPBD pass over every constraint, colour by colour, in place.
+
+    Parameters
+    ----------
+    x : ndarray (N, 3)
+        Predicted positions (m), corrected in place.
+    inv_mass : ndarray (N,)
+        Inverse masses (1/kg); 0 pins a particle.
+    pairs, rest_lengths, compliance, colour_starts
+        The arrays of a :class:`DistanceConstraints`.
+    inverse_h2 : float
+        1 / h^2 for the substep h (1/s^2); multiplies the compliance.
+    chunks : int
+        Split each colour into this many parallel parts, one per thread; 1 runs serially (pays
+        above a few thousand constraints).  The result is the same either way, since no two
+        constraints of a colour share a particle.
+    """
+    for c in range(colour_starts.shape[0] - 1):
+        start, end = colour_starts[c], colour_starts[c + 1]
+        if chunks > 1:
+            for chunk in prange(chunks):
+                _project_range(start + (end - start) * chunk // chunks, start + (end - start) * (chunk + 1) // chunks,
+                               x, inv_mass, pairs, rest_lengths, compliance, inverse_h2)
+        else:
+            _project_range(start, end, x, inv_mass, pairs, rest_lengths, compliance, inverse_h2)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _fill_incidence(pairs, start, constraint, sign):
+    cursor = start[:-1].copy()
+    for k in range(pairs.shape[0]):
+        for end in range(2):
+            i = pairs[k, end]
+            constraint[cursor[i]] = k
+            sign[cursor[i]] = 1.0 if end == 0 else -1.0
+            cursor[i] += 1
+
+
+def incidence(pairs: np.ndarray, n_particles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constraints of each particle in compressed rows, for per-particle gathers.
+
+    Returns
+    -------
+    start : ndarray (N+1,) int64
+        Particle i's entries are ``start[i]:start[i+1]``.
+    constraint : ndarray (2M,) int64
+        Constraint index of each entry (ascending per particle).
+    sign : ndarray (2M,) float64
+        +1 where the particle is ``pairs[k, 0]``, -1 where it is ``pairs[k, 1]``.
+    """
+    pairs = np.ascontiguousarray(pairs, dtype=np.int64)
+    counts = np.bincount(pairs.reshape(-1), minlength=n_particles)
+    start = np.zeros(n_particles + 1, dtype=np.int64)
+    np.cumsum(counts, out=start[1:])
+    constraint = np.zeros(2 * pairs.shape[0], dtype=np.int64)
+    sign = np.zeros(2 * pairs.shape[0], dtype=np.float64)
+    _fill_incidence(pairs, start, constraint, sign)
+    return start, constraint, sign
+
+
+@numba.njit(cache=True, error_model="numpy")
+def max_strain(x, pairs, rest_lengths):
+    """Largest relative stretch ``(|x_i - x_j| - L) / L`` over the constraints (negative if all are compressed)."""
+    worst = -np.inf
+    for k in range(pairs.shape[0]):
+        i, j = pairs[k, 0], pairs[k, 1]
+        dx = x[i, 0] - x[j, 0]
+        dy = x[i, 1] - x[j, 1]
+        dz = x[i, 2] - x[j, 2]
+        worst = max(worst, np.sqrt(dx * dx + dy * dy + dz * dz) / rest_lengths[k] - 1.0)
+    return worst
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _tether_range(start, end, x, anchors, lengths):
+    for i in range(start, end):
+        a = anchors[i]
+        if a < 0:
+            continue
+        dx = x[i, 0] - x[a, 0]
+        dy = x[i, 1] - x[a, 1]
+        dz = x[i, 2] - x[a, 2]
+        distance = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if distance > lengths[i]:  # slack tethers do nothing
+            scale = lengths[i] / distance
+            x[i, 0] = x[a, 0] + scale * dx
+            x[i, 1] = x[a, 1] + scale * dy
+            x[i, 2] = x[a, 2] + scale * dz
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def solve_tethers(x, anchors, lengths, chunks):
+    """Long-range attachments (Kim, Chentanez and Mueller 2012), in place.
+
+    Particle i may be at most ``lengths[i]`` (m) from its pinned anchor ``anchors[i]`` (-1: no
+    tether).  A pinned anchor never moves, so every tether is independent of the others and one
+    pass enforces them all exactly: the stretch that Gauss-Seidel would need many passes to pull
+    out of a long chain hanging from its pins cannot build up.
+
+    Parameters
+    ----------
+    x : ndarray (N, 3)
+        Positions (m), corrected in place.
+    anchors : ndarray (N,) int64
+        A pinned particle per particle, or -1.
+    lengths : ndarray (N,)
+        Rest distance to the anchor (m).
+    chunks : int
+        Parallel parts (1: serial).
+    """
+    n = x.shape[0]
+    if chunks > 1:
+        for chunk in prange(chunks):
+            _tether_range(n * chunk // chunks, n * (chunk + 1) // chunks, x, anchors, lengths)
+    else:
+        _tether_range(0, n, x, anchors, lengths)
+
+
+def tethers(rest_positions: np.ndarray, inv_mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Anchor each free particle to its nearest pinned particle in the rest shape.
+
+    Returns ``anchors`` (N,) int64 (-1 for pinned particles, and for all when none is pinned) and
+    ``lengths`` (N,) m, the rest distances.
+    """
+    n = rest_positions.shape[0]
+    pinned = np.flatnonzero(inv_mass == 0.0)
+    anchors = np.full(n, -1, dtype=np.int64)
+    lengths = np.zeros(n)
+    if pinned.size == 0:
+        return anchors, lengths
+    free = np.flatnonzero(inv_mass > 0.0)
+    for block in np.array_split(free, max(1, free.size * pinned.size // 4_000_000 + 1)):
+        distances = np.linalg.norm(rest_positions[block, None, :] - rest_positions[None, pinned, :], axis=2)
+        nearest = np.argmin(distances, axis=1)
+        anchors[block] = pinned[nearest]
+        lengths[block] = distances[np.arange(block.size), nearest]
+    return anchors, lengths

@@ -1,0 +1,1262 @@
+"""Cloth flag: XPBD or spring cloth blown by gusty wind, pinned to a pole above the ground.
+
+The thesis's flag solved its constraints in Python loops, pushed it with a uniform wind
+acceleration and let the cloth pass through itself.  Here one compiled kernel runs a whole
+frame of the "small steps" XPBD scheme (Macklin et al. 2019)::
+
+    per step dt:     neighbour lists for self-collision (uniform grid, physim.grid)
+    per substep h:   wind forces per triangle   -> gathered per vertex
+                     predict  v += h (g + f / m),  x_prev = x,  x += h v
+                     solve    distance constraints, one coloured pass (physim.constraints)
+                     separate particles closer than the thickness (self-collision, friction)
+                     project out of ground, pole and colliders (friction)
+                     velocity v = (x - x_prev) / h
+
+Every loop gathers per particle (or per triangle, or per constraint of one colour), so the result
+is bitwise the same for any thread count.  ``model="springs"`` keeps the same topology as
+damped springs (ke, kd) integrated by any method of :mod:`physim.integrators` to show where each
+explicit method becomes unstable.
+
+Layout (SI, y up): ``layout="flag"`` hangs the grid in the x-y plane from the pole (a capsule
+on the y axis standing on the ground y = 0), columns along +x, rows downward from
+``pole_height``; ``layout="sheet"`` lays it in the x-z plane at ``sheet_height``, centred over
+the origin.  ``pinned="pole"`` pins the column at the pole, ``"corners"`` the two corners of the
+first row, ``None`` nothing.
+
+Self-collision (after Ten Minute Physics 15): particles are kept at least ``thickness`` apart.
+The thickness is below the shortest rest length, so no pair of neighbours in the mesh starts
+inside it and no exclusion list is needed; above ``0.71 * spacing`` it also closes the hole in
+the middle of every quad.  Particle speeds are limited to ``0.2 * thickness / h`` so that no
+particle moves more than a fifth of the thickness per substep and cannot tunnel through a layer;
+neighbour lists are found once per step within the thickness plus the largest distance two
+particles can close during the step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+from numba import prange
+
+from .. import _validate, constraints, integrators
+from ..draw import Boxes, Capsules, DrawList, Mesh, Spheres
+from ..collide import contact_sphere_aabb, contact_sphere_capsule, contact_sphere_sphere
+from ..errors import ConfigError
+from ..grid import HASHED_NEIGHBOUR_CELLS, UniformGrid, hashed_cell, hashed_neighbour_range
+from .base import Scene
+
+#: Particles from which the kernels run their loops in parallel (below, thread start-up costs more).
+PARALLEL_THRESHOLD = 4096
+#: Neighbours kept per particle for self-collision (the lists are found once per step).
+MAX_NEIGHBOURS = 48
+#: Divergence bounds: no cloth here moves this fast (m/s) or stretches an edge this much (relative).
+MAX_SPEED = 500.0
+MAX_STRAIN = 10.0
+#: Speed limit per substep under self-collision, as a fraction of thickness / h.
+SPEED_LIMIT_FRACTION = 0.2
+
+KINDS = ("stretch", "shear", "bend")
+MODELS = ("xpbd", "springs")
+LAYOUTS = ("flag", "sheet")
+PINS = ("pole", "corners", None)
+_DEFAULT_SUBSTEPS = {"xpbd": 10, "springs": 40}
+# Gusts: G(s) = sum a_k sin(2 pi f r_k s + phi_k) / sum a_k with these ratios r_k and weights a_k.
+_GUST_RATIOS = np.array([1.0, 1.93, 3.71])
+_GUST_WEIGHTS = np.array([1.0, 0.6, 0.35])
+
+
+# ----------------------------------------------------------------------------------------------
+# Topology
+# ----------------------------------------------------------------------------------------------
+
+def grid_topology(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constraints and triangles of an nx x ny particle grid (index ``row * nx + column``).
+
+    Returns
+    -------
+    pairs : ndarray (M, 2) int64
+        Stretch (grid edges), shear (both diagonals of every cell), bend (every second particle
+        along rows and columns), in that order.
+    kinds : ndarray (M,) int64
+        0 stretch, 1 shear, 2 bend.
+    triangles : ndarray (T, 3) int64
+        Two per cell, counter-clockwise seen from +z (flag) or +y (sheet).
+    """
+    index = np.arange(nx * ny, dtype=np.int64).reshape(ny, nx)
+
+    def join(a, b):
+        return np.stack([a.ravel(), b.ravel()], axis=1)
+
+    groups = [
+        [join(index[:, :-1], index[:, 1:]), join(index[:-1, :], index[1:, :])],
+        [join(index[:-1, :-1], index[1:, 1:]), join(index[:-1, 1:], index[1:, :-1])],
+        [join(index[:, :-2], index[:, 2:]), join(index[:-2, :], index[2:, :])],
+    ]
+    pairs = np.concatenate([p for group in groups for p in group]).reshape(-1, 2)
+    kinds = np.concatenate([np.full(sum(len(p) for p in group), kind, dtype=np.int64)
+                            for kind, group in enumerate(groups)])
+    a, b = index[:-1, :-1].ravel(), index[:-1, 1:].ravel()
+    c, d = index[1:, :-1].ravel(), index[1:, 1:].ravel()
+    triangles = np.concatenate([np.stack([a, c, b], axis=1), np.stack([b, c, d], axis=1)]).reshape(-1, 3)
+    return pairs, kinds, np.ascontiguousarray(triangles)
+
+
+def _vertex_triangles(triangles: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles of each vertex in compressed rows: ``start`` (N+1,), ``triangle`` (3T,)."""
+    flat = triangles.reshape(-1)
+    order = np.argsort(flat, kind="stable")
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(flat, minlength=n), out=start[1:])
+    return start, (order // 3).astype(np.int64)
+
+
+# ----------------------------------------------------------------------------------------------
+# Parallel loops
+#
+# Every stage is a plain kernel over an index range (``*_range``) and a parallel wrapper that
+# splits the range into ``chunks`` parts, one per thread (the thread count, passed in from Python:
+# a kernel that asked Numba for it could not be cached).  With ``chunks == 1`` (below
+# PARALLEL_THRESHOLD particles) the wrapper runs the whole range on the calling thread: starting
+# threads costs microseconds per loop, more than a small cloth's loop takes.  Items of one loop
+# never write to the same memory, so the result does not depend on how the range is split.
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _chunk(start, end, chunk, chunks):
+    """Bounds of chunk ``chunk`` of ``chunks`` equal parts of ``[start, end)``."""
+    size = end - start
+    return start + size * chunk // chunks, start + size * (chunk + 1) // chunks
+
+
+# ----------------------------------------------------------------------------------------------
+# Contacts with the ground and static shapes (a particle is a sphere of radius ``margin``)
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _push_out(x, previous, i, depth, normal, friction):
+    """Move particle i out by ``depth`` along ``normal``; Coulomb friction on its substep slip."""
+    nx, ny, nz = normal
+    x[i, 0] += depth * nx
+    x[i, 1] += depth * ny
+    x[i, 2] += depth * nz
+    mx = x[i, 0] - previous[i, 0]
+    my = x[i, 1] - previous[i, 1]
+    mz = x[i, 2] - previous[i, 2]
+    along = mx * nx + my * ny + mz * nz
+    tx, ty, tz = mx - along * nx, my - along * ny, mz - along * nz
+    slip = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if slip == 0.0:
+        return
+    # static friction holds the particle while the slip is below mu * depth, else takes mu * depth off it
+    removed = 1.0 if slip <= friction * depth else friction * depth / slip
+    x[i, 0] -= removed * tx
+    x[i, 1] -= removed * ty
+    x[i, 2] -= removed * tz
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _near_box(x, i, low0, low1, low2, high0, high1, high2, margin):
+    """Cheap rejection before a contact call: is particle i within ``margin`` of the box?"""
+    return (low0 - margin < x[i, 0] < high0 + margin and low1 - margin < x[i, 1] < high1 + margin
+            and low2 - margin < x[i, 2] < high2 + margin)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _collide_capsules(i, x, previous, margin, friction, capsules, touched):
+    for k in range(capsules.shape[0]):
+        r = capsules[k, 6]
+        if not _near_box(x, i, min(capsules[k, 0], capsules[k, 3]) - r, min(capsules[k, 1], capsules[k, 4]) - r,
+                         min(capsules[k, 2], capsules[k, 5]) - r, max(capsules[k, 0], capsules[k, 3]) + r,
+                         max(capsules[k, 1], capsules[k, 4]) + r, max(capsules[k, 2], capsules[k, 5]) + r, margin):
+            continue
+        hit, normal, depth, _ = contact_sphere_capsule(x[i], margin, capsules[k, 0:3], capsules[k, 3:6], r)
+        if hit:
+            _push_out(x, previous, i, depth, normal, friction)
+            touched[i] = 1
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _collide_range(start, end, x, previous, inv_mass, margin, friction, ground, ground_height, pole, spheres,
+                   capsules, boxes, touched):
+    for i in range(start, end):
+        if inv_mass[i] == 0.0:
+            continue
+        if ground and x[i, 1] < ground_height + margin:
+            _push_out(x, previous, i, ground_height + margin - x[i, 1], (0.0, 1.0, 0.0), friction)
+            touched[i] = 1
+        _collide_capsules(i, x, previous, margin, friction, pole, touched)
+        _collide_capsules(i, x, previous, margin, friction, capsules, touched)
+        for k in range(spheres.shape[0]):
+            r = spheres[k, 3]
+            if not _near_box(x, i, spheres[k, 0] - r, spheres[k, 1] - r, spheres[k, 2] - r, spheres[k, 0] + r,
+                             spheres[k, 1] + r, spheres[k, 2] + r, margin):
+                continue
+            hit, normal, depth, _ = contact_sphere_sphere(x[i], margin, spheres[k, 0:3], r)
+            if hit:
+                _push_out(x, previous, i, depth, normal, friction)
+                touched[i] = 1
+        for k in range(boxes.shape[0]):
+            if not _near_box(x, i, boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3], boxes[k, 4], boxes[k, 5],
+                             margin):
+                continue
+            hit, normal, depth, _ = contact_sphere_aabb(x[i], margin, boxes[k, 0:3], boxes[k, 3:6])
+            if hit:
+                _push_out(x, previous, i, depth, normal, friction)
+                touched[i] = 1
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def collide(x, previous, inv_mass, margin, friction, ground, ground_height, pole, spheres, capsules, boxes,
+            touched, chunks):
+    """Project particles out of the ground (y = ground_height), the pole and the colliders.
+
+    Parameters
+    ----------
+    x : (N, 3) positions (m), corrected in place.
+    previous : (N, 3) positions at the start of the substep (m), for friction.
+    margin : float
+        Particle radius (m): half the cloth thickness.
+    pole, capsules : (K, 7) capsules (a, b, radius); spheres (S, 4) (centre, radius); boxes (B, 6) (min, max).
+    touched : (N,) uint8, set to 1 for every particle moved.
+    """
+    n = x.shape[0]
+    if chunks > 1:
+        for chunk in prange(chunks):
+            start, end = _chunk(0, n, chunk, chunks)
+            _collide_range(start, end, x, previous, inv_mass, margin, friction, ground, ground_height, pole,
+                           spheres, capsules, boxes, touched)
+    else:
+        _collide_range(0, n, x, previous, inv_mass, margin, friction, ground, ground_height, pole, spheres,
+                       capsules, boxes, touched)
+
+
+# ----------------------------------------------------------------------------------------------
+# Self-collision
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
+def _neighbours_range(start, end, x, radius2, origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys,
+                      neighbours, counts):
+    dropped = 0
+    capacity = neighbours.shape[1]
+    for i in range(start, end):
+        cx, cy, cz = hashed_cell(x[i, 0], x[i, 1], x[i, 2], origin, inv_cell)
+        found = 0
+        for neighbour in range(HASHED_NEIGHBOUR_CELLS):
+            first, last, key = hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start)
+            for slot in range(first, last):
+                if sorted_keys[slot] != key:
+                    continue
+                j = sorted_ids[slot]
+                dx = x[j, 0] - x[i, 0]
+                dy = x[j, 1] - x[i, 1]
+                dz = x[j, 2] - x[i, 2]
+                if j != i and dx * dx + dy * dy + dz * dz < radius2:
+                    if found < capacity:
+                        neighbours[i, found] = j
+                        found += 1
+                    else:
+                        dropped += 1
+        counts[i] = found
+    return dropped
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def find_neighbours(x, radius, origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys, neighbours,
+                    counts, chunks):
+    """Fill ``neighbours[i, :counts[i]]`` with the particles closer than ``radius`` (m) to i.
+
+    Takes the arrays of a hashed :class:`physim.grid.UniformGrid` built on ``x`` (N, 3) with
+    cells of at least ``radius``.  Returns how many neighbours did not fit (K per particle).
+    """
+    n = x.shape[0]
+    radius2 = radius * radius
+    if chunks <= 1:
+        return _neighbours_range(0, n, x, radius2, origin, inv_cell, table_mask, cell_start, sorted_ids,
+                                 sorted_keys, neighbours, counts)
+    dropped = 0
+    for chunk in prange(chunks):
+        start, end = _chunk(0, n, chunk, chunks)
+        dropped += _neighbours_range(start, end, x, radius2, origin, inv_cell, table_mask, cell_start, sorted_ids,
+                                     sorted_keys, neighbours, counts)
+    return dropped
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _separate_range(start, end, x, previous, inv_mass, neighbours, counts, thickness, friction, corrections):
+    thickness2 = thickness * thickness
+    for i in range(start, end):
+        corrections[i, 0] = 0.0
+        corrections[i, 1] = 0.0
+        corrections[i, 2] = 0.0
+        wi = inv_mass[i]
+        if wi == 0.0:
+            continue
+        contacts = 0
+        sx, sy, sz = 0.0, 0.0, 0.0
+        for n in range(counts[i]):
+            j = neighbours[i, n]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            distance2 = dx * dx + dy * dy + dz * dz
+            if distance2 >= thickness2 or distance2 == 0.0:
+                continue
+            distance = math.sqrt(distance2)
+            share = wi / (wi + inv_mass[j])  # i's part of the separation (1/2 for equal masses)
+            push = share * (thickness - distance) / distance
+            # friction: i moves toward the mean substep motion of the pair
+            slip = friction * share
+            sx += push * dx + slip * ((x[j, 0] - previous[j, 0]) - (x[i, 0] - previous[i, 0]))
+            sy += push * dy + slip * ((x[j, 1] - previous[j, 1]) - (x[i, 1] - previous[i, 1]))
+            sz += push * dz + slip * ((x[j, 2] - previous[j, 2]) - (x[i, 2] - previous[i, 2]))
+            contacts += 1
+        if contacts > 0:  # Jacobi average: several contacts pushing alike do not overshoot
+            corrections[i, 0] = sx / contacts
+            corrections[i, 1] = sy / contacts
+            corrections[i, 2] = sz / contacts
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _apply_range(start, end, x, corrections, touched):
+    for i in range(start, end):
+        if corrections[i, 0] != 0.0 or corrections[i, 1] != 0.0 or corrections[i, 2] != 0.0:
+            x[i, 0] += corrections[i, 0]
+            x[i, 1] += corrections[i, 1]
+            x[i, 2] += corrections[i, 2]
+            touched[i] = 1
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def separate(x, previous, inv_mass, neighbours, counts, thickness, friction, corrections, touched, chunks):
+    """Push apart every listed pair closer than ``thickness`` (m): Jacobi, gather then apply.
+
+    Each particle takes its share (by inverse mass) of each overlap, averaged over its contacts,
+    and moves toward the mean substep motion of the pair by ``friction`` (0 slides, 1 sticks).
+    """
+    n = x.shape[0]
+    if chunks > 1:
+        for chunk in prange(chunks):
+            start, end = _chunk(0, n, chunk, chunks)
+            _separate_range(start, end, x, previous, inv_mass, neighbours, counts, thickness, friction,
+                            corrections)
+        for chunk in prange(chunks):
+            start, end = _chunk(0, n, chunk, chunks)
+            _apply_range(start, end, x, corrections, touched)
+    else:
+        _separate_range(0, n, x, previous, inv_mass, neighbours, counts, thickness, friction, corrections)
+        _apply_range(0, n, x, corrections, touched)
+
+
+# ----------------------------------------------------------------------------------------------
+# Wind
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
+def gusty_wind(wind, time, air, ratios, weights, phases):
+    """The wind (m/s) at ``time`` s: the mean ``wind`` (3,) with gusts along and across it.
+
+    ``G_r(t) = sum_k a_k sin(2 pi f r_k t + phi_rk) / sum_k a_k`` in [-1, 1] for two sets of
+    phases r; the wind is ``(1 + s G_0) w + s |w| G_1 e / 2`` with ``s`` the gust strength, ``f``
+    the gust frequency and ``e`` the horizontal direction across the wind.
+    """
+    strength, frequency = air[3], air[4]
+    wx, wy, wz = wind[0], wind[1], wind[2]
+    speed = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if strength == 0.0 or speed == 0.0:
+        return wx, wy, wz
+    along = 0.0
+    across = 0.0
+    norm = 0.0
+    for k in range(ratios.shape[0]):
+        angle = 2.0 * math.pi * frequency * ratios[k] * time
+        along += weights[k] * math.sin(angle + phases[0, k])
+        across += weights[k] * math.sin(angle + phases[1, k])
+        norm += weights[k]
+    gain = 1.0 + strength * along / norm
+    sideways = 0.5 * strength * speed * across / norm
+    hx, hz = wz, -wx  # y x w: horizontal and normal to the wind (x if the wind is vertical)
+    horizontal = math.sqrt(hx * hx + hz * hz)
+    if horizontal > 0.0:
+        hx, hz = hx / horizontal, hz / horizontal
+    else:
+        hx, hz = 1.0, 0.0
+    return gain * wx + sideways * hx, gain * wy, gain * wz + sideways * hz
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _triangle_forces_range(start, end, x, v, triangles, wx, wy, wz, air, out):
+    density, drag, lift = air[0], air[1], air[2]
+    for t in range(start, end):
+        a, b, c = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+        e1x, e1y, e1z = x[b, 0] - x[a, 0], x[b, 1] - x[a, 1], x[b, 2] - x[a, 2]
+        e2x, e2y, e2z = x[c, 0] - x[a, 0], x[c, 1] - x[a, 1], x[c, 2] - x[a, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if twice_area == 0.0:
+            out[t, 0] = 0.0
+            out[t, 1] = 0.0
+            out[t, 2] = 0.0
+            continue
+        nx, ny, nz = nx / twice_area, ny / twice_area, nz / twice_area
+        # air velocity relative to the triangle
+        ux = wx - (v[a, 0] + v[b, 0] + v[c, 0]) * (1.0 / 3.0)
+        uy = wy - (v[a, 1] + v[b, 1] + v[c, 1]) * (1.0 / 3.0)
+        uz = wz - (v[a, 2] + v[b, 2] + v[c, 2]) * (1.0 / 3.0)
+        normal_speed = ux * nx + uy * ny + uz * nz
+        # a third for each vertex: (1/2 rho A) / 3 = rho (2A) / 12
+        pressure = density * twice_area * (1.0 / 12.0)
+        # drag: pressure on the normal component of the flow, 1/2 rho Cd A (u.n)|u.n| n
+        f = pressure * drag * normal_speed * abs(normal_speed)
+        fx, fy, fz = f * nx, f * ny, f * nz
+        u2 = ux * ux + uy * uy + uz * uz
+        if lift != 0.0 and u2 > 0.0:
+            # lift: 1/2 rho Cl A |u|^2 cos(theta) (n - cos(theta) u_hat): across the flow, 0 edge-on and face-on
+            inv_u = 1.0 / math.sqrt(u2)
+            cosine = normal_speed * inv_u
+            g = pressure * lift * u2 * cosine
+            fx += g * (nx - cosine * ux * inv_u)
+            fy += g * (ny - cosine * uy * inv_u)
+            fz += g * (nz - cosine * uz * inv_u)
+        out[t, 0] = fx
+        out[t, 1] = fy
+        out[t, 2] = fz
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def triangle_wind_forces(x, v, triangles, wx, wy, wz, air, out, chunks):
+    """A third of each triangle's aerodynamic force, ``out`` (T, 3) in N: what each vertex receives.
+
+    ``air`` = (density kg/m^3, drag coefficient, lift coefficient, ...); (wx, wy, wz) the wind, m/s.
+    """
+    n = triangles.shape[0]
+    if chunks > 1:
+        for chunk in prange(chunks):
+            start, end = _chunk(0, n, chunk, chunks)
+            _triangle_forces_range(start, end, x, v, triangles, wx, wy, wz, air, out)
+    else:
+        _triangle_forces_range(0, n, x, v, triangles, wx, wy, wz, air, out)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _gather_triangles(i, triangle_forces, vertex_triangle_start, vertex_triangles):
+    fx, fy, fz = 0.0, 0.0, 0.0
+    for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
+        t = vertex_triangles[e]
+        fx += triangle_forces[t, 0]
+        fy += triangle_forces[t, 1]
+        fz += triangle_forces[t, 2]
+    return fx, fy, fz
+
+
+# ----------------------------------------------------------------------------------------------
+# XPBD frame
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
+def _predict_range(start, end, x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles, aero,
+                   inv_mass, gravity, h, decay, speed_limit, touched):
+    for i in range(start, end):
+        previous[i, 0] = x[i, 0]
+        previous[i, 1] = x[i, 1]
+        previous[i, 2] = x[i, 2]
+        touched[i] = 0
+        w = inv_mass[i]
+        if w == 0.0:
+            continue
+        fx, fy, fz = 0.0, 0.0, 0.0
+        if aero:
+            fx, fy, fz = _gather_triangles(i, triangle_forces, vertex_triangle_start, vertex_triangles)
+        vx = decay * (v[i, 0] + h * (gravity[0] + w * fx))
+        vy = decay * (v[i, 1] + h * (gravity[1] + w * fy))
+        vz = decay * (v[i, 2] + h * (gravity[2] + w * fz))
+        if speed_limit > 0.0:
+            speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+            if speed > speed_limit:
+                scale = speed_limit / speed
+                vx, vy, vz = vx * scale, vy * scale, vz * scale
+        x[i, 0] += h * vx
+        x[i, 1] += h * vy
+        x[i, 2] += h * vz
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _velocities_range(start, end, x, v, previous, inv_mass, inverse_h):
+    for i in range(start, end):
+        if inv_mass[i] != 0.0:
+            v[i, 0] = (x[i, 0] - previous[i, 0]) * inverse_h
+            v[i, 1] = (x[i, 1] - previous[i, 1]) * inverse_h
+            v[i, 2] = (x[i, 2] - previous[i, 2]) * inverse_h
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def _predict(x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles, aero, inv_mass, gravity,
+             h, decay, speed_limit, touched, chunks):
+    n = x.shape[0]
+    if chunks > 1:
+        for chunk in prange(chunks):
+            start, end = _chunk(0, n, chunk, chunks)
+            _predict_range(start, end, x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles,
+                           aero, inv_mass, gravity, h, decay, speed_limit, touched)
+    else:
+        _predict_range(0, n, x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles, aero,
+                       inv_mass, gravity, h, decay, speed_limit, touched)
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def _finish(x, v, previous, inv_mass, inverse_h, margin, friction, ground, ground_height, pole, spheres, capsules,
+            boxes, touched, chunks):
+    """Collide with the static shapes, then take the velocities from the substep displacement."""
+    n = x.shape[0]
+    if chunks > 1:
+        for chunk in prange(chunks):
+            start, end = _chunk(0, n, chunk, chunks)
+            _collide_range(start, end, x, previous, inv_mass, margin, friction, ground, ground_height, pole,
+                           spheres, capsules, boxes, touched)
+            _velocities_range(start, end, x, v, previous, inv_mass, inverse_h)
+    else:
+        _collide_range(0, n, x, previous, inv_mass, margin, friction, ground, ground_height, pole, spheres,
+                       capsules, boxes, touched)
+        _velocities_range(0, n, x, v, previous, inv_mass, inverse_h)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def xpbd_frame(x, v, wind, clock, dt, substeps, decay, speed_limit, chunks,
+               inv_mass, gravity, pairs, rest_lengths, compliance, colour_starts, anchors, anchor_lengths,
+               triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
+               self_collision, neighbours, counts, thickness, self_friction,
+               margin, friction, ground, ground_height, pole, spheres, capsules, boxes,
+               previous, triangle_forces, corrections, touched):
+    """Advance positions ``x`` and velocities ``v`` (N, 3) by ``dt`` s in ``substeps`` XPBD substeps.
+
+    ``decay`` = exp(-linear_damping h); ``speed_limit`` (m/s) caps particle speeds (0: none);
+    ``clock`` (1,) s is the gust time and advances by dt.  The last four arrays are scratch.
+    """
+    h = dt / substeps
+    inverse_h = 1.0 / h
+    inverse_h2 = inverse_h * inverse_h
+    aero = air[0] > 0.0
+    for step in range(substeps):
+        if aero:
+            wx, wy, wz = gusty_wind(wind, clock[0] + step * h, air, gust_ratios, gust_weights, gust_phases)
+            triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
+        _predict(x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles, aero, inv_mass, gravity,
+                 h, decay, speed_limit, touched, chunks)
+        constraints.solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h2, chunks)
+        constraints.solve_tethers(x, anchors, anchor_lengths, chunks)
+        if self_collision:
+            separate(x, previous, inv_mass, neighbours, counts, thickness, self_friction, corrections, touched,
+                     chunks)
+        _finish(x, v, previous, inv_mass, inverse_h, margin, friction, ground, ground_height, pole, spheres,
+                capsules, boxes, touched, chunks)
+    clock[0] += dt
+
+
+# ----------------------------------------------------------------------------------------------
+# Springs model
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
+def _spring_forces_range(start, end, x, v, pairs, rest_lengths, stiffness, damping, out):
+    for k in range(start, end):
+        i, j = pairs[k, 0], pairs[k, 1]
+        dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if length == 0.0:
+            out[k, 0] = 0.0
+            out[k, 1] = 0.0
+            out[k, 2] = 0.0
+            continue
+        inverse = 1.0 / length
+        dx, dy, dz = dx * inverse, dy * inverse, dz * inverse
+        rate = dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1]) + dz * (v[i, 2] - v[j, 2])
+        # Hooke plus dashpot along the spring; acts -f on i and +f on j
+        f = stiffness[k] * (length - rest_lengths[k]) + damping[k] * rate
+        out[k, 0] = f * dx
+        out[k, 1] = f * dy
+        out[k, 2] = f * dz
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _spring_accelerations_range(start, end, v, out, inv_mass, gravity, linear_damping, constraint_start,
+                                constraint_index, constraint_sign, spring_forces, triangle_forces,
+                                vertex_triangle_start, vertex_triangles, aero):
+    for i in range(start, end):
+        w = inv_mass[i]
+        if w == 0.0:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0
+            continue
+        fx, fy, fz = 0.0, 0.0, 0.0
+        if aero:
+            fx, fy, fz = _gather_triangles(i, triangle_forces, vertex_triangle_start, vertex_triangles)
+        for e in range(constraint_start[i], constraint_start[i + 1]):
+            k = constraint_index[e]
+            s = constraint_sign[e]
+            fx -= s * spring_forces[k, 0]
+            fy -= s * spring_forces[k, 1]
+            fz -= s * spring_forces[k, 2]
+        out[i, 0] = gravity[0] + w * fx - linear_damping * v[i, 0]
+        out[i, 1] = gravity[1] + w * fy - linear_damping * v[i, 1]
+        out[i, 2] = gravity[2] + w * fz - linear_damping * v[i, 2]
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def spring_accelerations(x, v, t, out, pairs, rest_lengths, stiffness, damping, constraint_start,
+                         constraint_index, constraint_sign, inv_mass, gravity, linear_damping, triangles,
+                         vertex_triangle_start, vertex_triangles, wind, air, gust_ratios, gust_weights,
+                         gust_phases, spring_forces, triangle_forces, chunks):
+    """Accelerations ``out`` (N, 3) in m/s^2 of the spring cloth: springs, wind, gravity, linear drag.
+
+    The ``accel(x, v, t, out, *args)`` of :mod:`physim.integrators`.  Spring forces are computed
+    once per spring, then gathered per particle through the incidence lists (no races).
+    """
+    aero = air[0] > 0.0
+    if aero:
+        wx, wy, wz = gusty_wind(wind, t, air, gust_ratios, gust_weights, gust_phases)
+        triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
+    m, n = pairs.shape[0], x.shape[0]
+    if chunks > 1:
+        for chunk in prange(chunks):
+            start, end = _chunk(0, m, chunk, chunks)
+            _spring_forces_range(start, end, x, v, pairs, rest_lengths, stiffness, damping, spring_forces)
+        for chunk in prange(chunks):
+            start, end = _chunk(0, n, chunk, chunks)
+            _spring_accelerations_range(start, end, v, out, inv_mass, gravity, linear_damping, constraint_start,
+                                        constraint_index, constraint_sign, spring_forces, triangle_forces,
+                                        vertex_triangle_start, vertex_triangles, aero)
+    else:
+        _spring_forces_range(0, m, x, v, pairs, rest_lengths, stiffness, damping, spring_forces)
+        _spring_accelerations_range(0, n, v, out, inv_mass, gravity, linear_damping, constraint_start,
+                                    constraint_index, constraint_sign, spring_forces, triangle_forces,
+                                    vertex_triangle_start, vertex_triangles, aero)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _start_substep(x, previous, touched):
+    for i in range(x.shape[0]):
+        for axis in range(3):
+            previous[i, axis] = x[i, axis]
+        touched[i] = 0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _contact_velocities(x, v, previous, touched, inverse_h):
+    """Velocity of every particle a correction moved, from its substep displacement; how many."""
+    moved = 0
+    for i in range(x.shape[0]):
+        if touched[i]:
+            moved += 1
+            for axis in range(3):
+                v[i, axis] = (x[i, axis] - previous[i, axis]) * inverse_h
+    return moved
+
+
+def _springs_frame(step, accel, args, x, v, t0, c, substeps, work, count, chunks, inv_mass,
+                   self_collision, neighbours, counts, thickness, self_friction,
+                   margin, friction, ground, ground_height, pole, spheres, capsules, boxes,
+                   previous, corrections, touched):
+    """``substeps`` integrator steps, each followed by the position corrections of the contacts.
+
+    A particle a correction moved gets the velocity of its corrected displacement, and the
+    integrator's history restarts (``count[0] = 0``) so that multistep methods stay consistent.
+    """
+    h = c[0]
+    for n in range(substeps):
+        _start_substep(x, previous, touched)
+        step(accel, args, x, v, t0 + n * h, c, work, count)
+        if self_collision:
+            separate(x, previous, inv_mass, neighbours, counts, thickness, self_friction, corrections, touched,
+                     chunks)
+        collide(x, previous, inv_mass, margin, friction, ground, ground_height, pole, spheres, capsules, boxes,
+                touched, chunks)
+        if _contact_velocities(x, v, previous, touched, 1.0 / h) > 0:
+            count[0] = 0
+
+
+# Not cached: it takes the integrator kernel as an argument (see physim.integrators).
+springs_frame = numba.njit(error_model="numpy")(_springs_frame)
+
+
+# ----------------------------------------------------------------------------------------------
+# Diagnostics and drawing
+# ----------------------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
+def vertex_normals(x, triangles, vertex_triangle_start, vertex_triangles, out):
+    """Unit normals ``out`` (N, 3) per vertex: the area-weighted mean of its triangles' normals."""
+    for i in range(x.shape[0]):
+        sx, sy, sz = 0.0, 0.0, 0.0
+        for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
+            t = vertex_triangles[e]
+            a, b, c = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+            e1x, e1y, e1z = x[b, 0] - x[a, 0], x[b, 1] - x[a, 1], x[b, 2] - x[a, 2]
+            e2x, e2y, e2z = x[c, 0] - x[a, 0], x[c, 1] - x[a, 1], x[c, 2] - x[a, 2]
+            sx += e1y * e2z - e1z * e2y  # the cross product's length is twice the area
+            sy += e1z * e2x - e1x * e2z
+            sz += e1x * e2y - e1y * e2x
+        norm = math.sqrt(sx * sx + sy * sy + sz * sz)
+        if norm > 0.0:
+            out[i, 0], out[i, 1], out[i, 2] = sx / norm, sy / norm, sz / norm
+        else:
+            out[i, 0], out[i, 1], out[i, 2] = 0.0, 0.0, 1.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _max_speed(v):
+    fastest = 0.0
+    for i in range(v.shape[0]):
+        fastest = max(fastest, v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+    return math.sqrt(fastest)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _elastic_energy(x, pairs, rest_lengths, stiffness):
+    energy = 0.0
+    for k in range(pairs.shape[0]):
+        i, j = pairs[k, 0], pairs[k, 1]
+        dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+        stretch = math.sqrt(dx * dx + dy * dy + dz * dz) - rest_lengths[k]
+        energy += 0.5 * stiffness[k] * stretch * stretch
+    return energy
+
+
+# ----------------------------------------------------------------------------------------------
+# Model, state, builder, step
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ClothModel:
+    """What no step changes (plus scratch buffers every step overwrites before reading).
+
+    Attributes
+    ----------
+    nx, ny : int
+        Particles per row and per column.
+    mass, inv_mass : ndarray (N,)
+        Particle masses (kg) and inverse masses (1/kg, 0 pinned).
+    rest_positions : ndarray (N, 3)
+        Initial positions (m).
+    pairs, rest_lengths, compliance, colour_starts : arrays
+        Distance constraints sorted by colour (:class:`physim.constraints.DistanceConstraints`).
+    kinds : ndarray (M,) int64
+        0 stretch, 1 shear, 2 bend.
+    anchors, anchor_lengths : ndarray (N,)
+        Tether of each particle to its nearest pin and its length (m), xpbd only
+        (:func:`physim.constraints.tethers`; -1 without a pin).
+    stiffness, damping : ndarray (M,)
+        Spring constants (N/m) and dashpots (N s/m) of the springs model.
+    constraint_start, constraint_index, constraint_sign : arrays
+        Constraints of each particle (:func:`physim.constraints.incidence`).
+    triangles : ndarray (T, 3) int64
+    vertex_triangle_start, vertex_triangles : arrays
+        Triangles of each vertex, compressed rows.
+    gravity : ndarray (3,)
+        m/s^2.
+    air : ndarray (5,)
+        Air density (kg/m^3), drag and lift coefficients, gust strength (relative), gust frequency (Hz).
+    gust_ratios, gust_weights : ndarray (3,)
+    gust_phases : ndarray (2, 3)
+        Frequency ratios, weights and random phases (from ``seed``) of the gust signal.
+    pole, spheres, capsules, boxes : ndarrays (P, 7), (S, 4), (K, 7), (B, 6)
+        Static shapes: capsules as (a, b, radius), spheres as (centre, radius), boxes as (min, max), m.
+    ground : bool
+    ground_height, friction, margin : float
+        Ground plane height (m), Coulomb friction coefficient, particle contact radius (m).
+    self_collision : bool
+    thickness, self_friction : float
+        Least distance between particles (m) and friction between layers (0..1).
+    model, integrator : str
+    substeps : int
+    linear_damping : float
+        1/s.
+    parallel : bool
+        Run the kernels' loops in parallel (N >= ``PARALLEL_THRESHOLD``).
+    grid : UniformGrid
+        Broad phase of the self-collision (rebuilt every step).
+    previous, triangle_forces, corrections, spring_forces, normals, neighbours, neighbour_counts, touched
+        Scratch buffers.
+    """
+
+    nx: int
+    ny: int
+    mass: np.ndarray
+    inv_mass: np.ndarray
+    rest_positions: np.ndarray
+    pairs: np.ndarray
+    rest_lengths: np.ndarray
+    compliance: np.ndarray
+    colour_starts: np.ndarray
+    kinds: np.ndarray
+    anchors: np.ndarray
+    anchor_lengths: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    constraint_start: np.ndarray
+    constraint_index: np.ndarray
+    constraint_sign: np.ndarray
+    triangles: np.ndarray
+    vertex_triangle_start: np.ndarray
+    vertex_triangles: np.ndarray
+    gravity: np.ndarray
+    air: np.ndarray
+    gust_ratios: np.ndarray
+    gust_weights: np.ndarray
+    gust_phases: np.ndarray
+    pole: np.ndarray
+    spheres: np.ndarray
+    capsules: np.ndarray
+    boxes: np.ndarray
+    ground: bool
+    ground_height: float
+    friction: float
+    margin: float
+    self_collision: bool
+    thickness: float
+    self_friction: float
+    model: str
+    integrator: str
+    substeps: int
+    linear_damping: float
+    parallel: bool
+    grid: UniformGrid
+    previous: np.ndarray
+    triangle_forces: np.ndarray
+    corrections: np.ndarray
+    spring_forces: np.ndarray
+    normals: np.ndarray
+    neighbours: np.ndarray
+    neighbour_counts: np.ndarray
+    touched: np.ndarray
+
+    @property
+    def n_particles(self) -> int:
+        return self.inv_mass.shape[0]
+
+
+@dataclass
+class ClothState:
+    """What a step changes.
+
+    Attributes
+    ----------
+    positions, velocities : ndarray (N, 3)
+        m and m/s.
+    wind : ndarray (3,)
+        Mean wind velocity (m/s); may be changed between steps.
+    clock : ndarray (1,)
+        Gust time (s).
+    work : ndarray (K, N, 3)
+        Integrator workspace of the springs model (K = 0 for xpbd).
+    count : ndarray (1,) int64
+        Steps taken with ``work``.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    wind: np.ndarray
+    clock: np.ndarray
+    work: np.ndarray
+    count: np.ndarray
+
+
+def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
+    """The model and initial state for validated :class:`Cloth` parameters (see there)."""
+    p = params
+    nx, ny, spacing = p["nx"], p["ny"], p["spacing"]
+    n = nx * ny
+    rows, columns = np.divmod(np.arange(n), nx)
+    positions = np.zeros((n, 3))
+    if p["layout"] == "flag":
+        positions[:, 0] = p["pole_radius"] + 0.5 * p["thickness"] + columns * spacing
+        positions[:, 1] = p["pole_height"] - rows * spacing
+    else:
+        positions[:, 0] = (columns - 0.5 * (nx - 1)) * spacing
+        positions[:, 1] = p["sheet_height"]
+        positions[:, 2] = (rows - 0.5 * (ny - 1)) * spacing
+    mass = np.full(n, p["areal_density"] * spacing * spacing)
+    inv_mass = 1.0 / mass
+    if p["pinned"] == "pole":
+        inv_mass[columns == 0] = 0.0
+    elif p["pinned"] == "corners":
+        inv_mass[(rows == 0) & ((columns == 0) | (columns == nx - 1))] = 0.0
+
+    pairs, kinds, triangles = grid_topology(nx, ny)
+    rest = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
+    built = constraints.build(pairs, rest, np.asarray(p["compliance"])[kinds], n)
+    kinds = kinds[built.order]
+    start, index, sign = constraints.incidence(built.pairs, n)
+    triangle_start, vertex_triangles = _vertex_triangles(triangles, n)
+    anchors, anchor_lengths = constraints.tethers(positions, inv_mass)
+    rng = np.random.default_rng(p["seed"])
+
+    shapes = {"sphere": [], "capsule": [], "box": []}
+    for collider in p["colliders"]:
+        kind = collider["type"]
+        if kind == "sphere":
+            shapes[kind].append([*collider["center"], collider["radius"]])
+        elif kind == "capsule":
+            shapes[kind].append([*collider["p0"], *collider["p1"], collider["radius"]])
+        else:
+            shapes[kind].append([*collider["min"], *collider["max"]])
+    pole = np.zeros((0, 7))
+    if p["pinned"] == "pole":
+        pole = np.array([[0.0, 0.0, 0.0, 0.0, p["pole_height"], 0.0, p["pole_radius"]]])
+
+    model_name = p["model"]
+    integrator = integrators.get(p["integrator"])
+    m = built.pairs.shape[0]
+    model = ClothModel(
+        nx=nx, ny=ny, mass=mass, inv_mass=inv_mass, rest_positions=positions.copy(),
+        pairs=built.pairs, rest_lengths=built.rest_lengths, compliance=built.compliance,
+        colour_starts=built.colour_starts, kinds=kinds, anchors=anchors, anchor_lengths=anchor_lengths,
+        stiffness=np.asarray(p["stiffness"])[kinds], damping=np.asarray(p["damping"])[kinds],
+        constraint_start=start, constraint_index=index, constraint_sign=sign,
+        triangles=triangles, vertex_triangle_start=triangle_start, vertex_triangles=vertex_triangles,
+        gravity=np.asarray(p["gravity"], dtype=np.float64),
+        air=np.array([p["air_density"], p["drag_coefficient"], p["lift_coefficient"], p["gust_strength"],
+                      p["gust_frequency"]]),
+        gust_ratios=_GUST_RATIOS.copy(), gust_weights=_GUST_WEIGHTS.copy(),
+        gust_phases=rng.uniform(0.0, 2.0 * np.pi, size=(2, _GUST_RATIOS.shape[0])),
+        pole=pole,
+        spheres=np.array(shapes["sphere"], dtype=np.float64).reshape(-1, 4),
+        capsules=np.array(shapes["capsule"], dtype=np.float64).reshape(-1, 7),
+        boxes=np.array(shapes["box"], dtype=np.float64).reshape(-1, 6),
+        ground=p["ground"], ground_height=0.0, friction=p["friction"], margin=0.5 * p["thickness"],
+        self_collision=p["self_collision"], thickness=p["thickness"], self_friction=p["self_friction"],
+        model=model_name, integrator=integrator.name, substeps=p["substeps"],
+        linear_damping=p["linear_damping"], parallel=n >= PARALLEL_THRESHOLD,
+        grid=UniformGrid(p["thickness"]),
+        previous=np.zeros((n, 3)), triangle_forces=np.zeros((triangles.shape[0], 3)),
+        corrections=np.zeros((n, 3)), spring_forces=np.zeros((m, 3)), normals=np.zeros((n, 3)),
+        neighbours=np.zeros((n, MAX_NEIGHBOURS), dtype=np.int64), neighbour_counts=np.zeros(n, dtype=np.int64),
+        touched=np.zeros(n, dtype=np.uint8),
+    )
+    velocities = np.zeros((n, 3))
+    if model_name == "springs":
+        work, count = integrator.workspace(positions)
+    else:
+        work, count = np.zeros((0, n, 3)), np.zeros(1, dtype=np.int64)
+    state = ClothState(positions=positions, velocities=velocities, wind=np.asarray(p["wind"], dtype=np.float64),
+                       clock=np.zeros(1), work=work, count=count)
+    return model, state
+
+
+def _neighbour_lists(model: ClothModel, state: ClothState, dt: float, chunks: int) -> None:
+    """Neighbours within the thickness plus the distance two particles can close in ``dt``."""
+    speed_bound = 1.5 * _max_speed(state.velocities) + float(np.linalg.norm(model.gravity)) * dt
+    if model.model == "xpbd":
+        speed_bound = min(speed_bound, SPEED_LIMIT_FRACTION * model.thickness * model.substeps / dt)
+    radius = model.thickness + 2.0 * speed_bound * dt
+    grid = model.grid
+    grid.cell_size = radius * (1.0 + 1e-3)
+    grid.inv_cell = 1.0 / grid.cell_size
+    grid.build(state.positions)
+    find_neighbours(state.positions, radius, *grid.arrays, model.neighbours, model.neighbour_counts, chunks)
+
+
+def step(model: ClothModel, state: ClothState, dt: float) -> None:
+    """Advance ``state`` by ``dt`` seconds in ``model.substeps`` substeps (in place)."""
+    chunks = numba.get_num_threads() if model.parallel else 1
+    if model.self_collision:
+        _neighbour_lists(model, state, dt, chunks)
+    h = dt / model.substeps
+    if model.model == "xpbd":
+        speed_limit = SPEED_LIMIT_FRACTION * model.thickness / h if model.self_collision else 0.0
+        xpbd_frame(state.positions, state.velocities, state.wind, state.clock, dt, model.substeps,
+                   math.exp(-model.linear_damping * h), speed_limit, chunks,
+                   model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.compliance,
+                   model.colour_starts, model.anchors, model.anchor_lengths, model.triangles, model.vertex_triangle_start, model.vertex_triangles,
+                   model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
+                   model.self_collision, model.neighbours, model.neighbour_counts, model.thickness,
+                   model.self_friction, model.margin, model.friction, model.ground, model.ground_height,
+                   model.pole, model.spheres, model.capsules, model.boxes,
+                   model.previous, model.triangle_forces, model.corrections, model.touched)
+        return
+    integrator = integrators.METHODS[model.integrator]
+    args = (model.pairs, model.rest_lengths, model.stiffness, model.damping, model.constraint_start,
+            model.constraint_index, model.constraint_sign, model.inv_mass, model.gravity, model.linear_damping,
+            model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind, model.air,
+            model.gust_ratios, model.gust_weights, model.gust_phases, model.spring_forces, model.triangle_forces,
+            chunks)
+    springs_frame(integrator.kernel(model.n_particles), spring_accelerations, args, state.positions,
+                  state.velocities, state.clock[0], integrators.coefficients(h, state.positions.dtype),
+                  model.substeps, state.work, state.count, chunks, model.inv_mass,
+                  model.self_collision, model.neighbours, model.neighbour_counts, model.thickness,
+                  model.self_friction, model.margin, model.friction, model.ground, model.ground_height,
+                  model.pole, model.spheres, model.capsules, model.boxes, model.previous, model.corrections,
+                  model.touched)
+    state.clock[0] += dt
+
+
+# ----------------------------------------------------------------------------------------------
+# Parameters
+# ----------------------------------------------------------------------------------------------
+
+def _per_kind(name: str, value: object, *, low: float = 0.0) -> list[float]:
+    """A number or [stretch, shear, bend] as a list of three floats >= low."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        if len(value) != 3:
+            raise ConfigError(f"{name} must be one number or [stretch, shear, bend] (got {value!r})")
+        return [_validate.number(f"{name}[{kind}]", item, low=low) for kind, item in zip(KINDS, value)]
+    number = _validate.number(name, value, low=low)
+    return [number, number, number]
+
+
+def _point(name: str, value: object) -> list[float]:
+    return [float(c) for c in _validate.vector(name, value)]
+
+
+def _colliders(value: object) -> list[dict]:
+    if isinstance(value, dict) or not isinstance(value, (list, tuple)):
+        raise ConfigError(f"colliders must be a list of dicts (got {type(value).__name__})")
+    cleaned = []
+    for k, collider in enumerate(value):
+        name = f"colliders[{k}]"
+        if not isinstance(collider, dict):
+            raise ConfigError(f"{name} must be a dict with a 'type' (got {collider!r})")
+        kind = _validate.choice(f"{name}['type']", collider.get("type"), ("sphere", "capsule", "box"))
+        keys = {"sphere": ("center", "radius"), "capsule": ("p0", "p1", "radius"), "box": ("min", "max")}[kind]
+        unknown = set(collider) - set(keys) - {"type"}
+        missing = set(keys) - set(collider)
+        if unknown or missing:
+            raise ConfigError(f"{name}: a {kind} takes exactly {', '.join(keys)} (missing {sorted(missing)}, "
+                              f"unknown {sorted(unknown)})")
+        item: dict[str, Any] = {"type": kind}
+        for key in keys:
+            if key == "radius":
+                item[key] = _validate.positive(f"{name}['radius']", collider[key])
+            else:
+                item[key] = _point(f"{name}[{key!r}]", collider[key])
+        if kind == "box" and any(lo >= hi for lo, hi in zip(item["min"], item["max"])):
+            raise ConfigError(f"{name}: box min must be below max on every axis (got {item['min']}, {item['max']})")
+        cleaned.append(item)
+    return cleaned
+
+
+class Cloth(Scene):
+    """A cloth grid pinned to a pole, blown by gusty wind, with ground, colliders and self-collision.
+
+    Parameters (SI units)
+    ---------------------
+    nx, ny : int
+        Particles per row (along the flag, +x) and per column (down the pole); 1..1024, nx >= 2.
+    spacing : float
+        Rest distance of neighbouring particles (m).
+    areal_density : float
+        kg/m^2; each particle weighs ``areal_density * spacing^2``.
+    model : {"xpbd", "springs"}
+        XPBD distance constraints (default) or damped springs integrated by ``integrator``.
+    integrator : str
+        A method of :data:`physim.integrators.METHODS` (springs model only).
+    substeps : int or None
+        Substeps per :meth:`step`; default 10 (xpbd) or 40 (springs).
+    compliance : float or [stretch, shear, bend]
+        XPBD compliance (m/N), >= 0; 0 is inextensible.  Default [0, 1e-4, 1e-2].
+    stiffness, damping : float or [stretch, shear, bend]
+        Spring constant (N/m) and dashpot (N s/m) of the springs model.
+    linear_damping : float
+        Velocity decay rate (1/s) of every particle (air drag on a rope without triangles).
+    wind : (3,) m/s
+        Mean wind; ``scene.wind`` changes it between steps.
+    gust_strength : float
+        Relative gust amplitude (0 steady .. 2).
+    gust_frequency : float
+        Base gust frequency (Hz).
+    air_density, drag_coefficient, lift_coefficient : float
+        kg/m^3 and the dimensionless coefficients of the per-triangle aerodynamic force; air
+        density 0 switches the wind off entirely.
+    layout : {"flag", "sheet"}
+        Vertical flag at the pole or horizontal sheet at ``sheet_height`` over the origin.
+    pinned : {"pole", "corners", None}
+        Pin the column at the pole (the pole exists only then), the first row's two corners, or nothing.
+    pole_radius, pole_height : float
+        The pole capsule from (0, 0, 0) to (0, pole_height, 0) (m).
+    sheet_height : float
+        Height of the sheet layout (m).
+    ground : bool
+        A ground plane at y = 0.
+    friction : float
+        Coulomb coefficient of contacts with ground, pole and colliders (0..10).
+    colliders : list of dict
+        ``{"type": "sphere", "center": [x, y, z], "radius": r}``,
+        ``{"type": "capsule", "p0": [...], "p1": [...], "radius": r}``,
+        ``{"type": "box", "min": [...], "max": [...]}`` (m).
+    self_collision : bool
+        Keep particles ``thickness`` apart (uniform grid broad phase).
+    thickness : float or None
+        Cloth thickness (m), below the spacing; default 0.8 * spacing.  Half of it is the
+        contact margin against ground, pole and colliders.
+    self_friction : float
+        Friction between layers (0 slides .. 1 sticks).
+    gravity : (3,) m/s^2
+    seed : int
+        Seeds the gust phases.
+
+    Attributes
+    ----------
+    positions, velocities : ndarray (N, 3)
+        Views of the state (m, m/s).
+    triangles : ndarray (T, 3) int64
+    wind : ndarray (3,)
+        Mean wind (m/s), settable; takes effect on the next step and is saved in checkpoints.
+    """
+
+    scene_name = "cloth"
+
+    def __init__(self, nx: int = 20, ny: int = 12, spacing: float = 0.2, areal_density: float = 0.2,
+                 model: str = "xpbd", integrator: str = "symplectic_euler", substeps: int | None = None,
+                 compliance: Any = (0.0, 1e-4, 1e-2), stiffness: Any = 1000.0, damping: Any = 1.0,
+                 linear_damping: float = 0.0, wind: Any = (4.0, 0.0, 2.5), gust_strength: float = 0.5,
+                 gust_frequency: float = 0.5, air_density: float = 1.2, drag_coefficient: float = 1.0,
+                 lift_coefficient: float = 0.0, layout: str = "flag", pinned: str | None = "pole",
+                 pole_radius: float = 0.05, pole_height: float = 4.0, sheet_height: float = 1.0,
+                 ground: bool = True, friction: float = 0.5, colliders: Any = (), self_collision: bool = True,
+                 thickness: float | None = None, self_friction: float = 0.3, gravity: Any = (0.0, -9.81, 0.0),
+                 seed: int = 0) -> None:
+        nx = _validate.integer("nx", nx, low=2, high=1024)
+        ny = _validate.integer("ny", ny, low=1, high=1024)
+        spacing = _validate.positive("spacing", spacing, high=100.0)
+        model = _validate.choice("model", model, MODELS)
+        layout = _validate.choice("layout", layout, LAYOUTS)
+        if pinned not in PINS:
+            raise ConfigError(f"pinned must be 'pole', 'corners' or None (got {pinned!r})")
+        if pinned == "pole" and layout != "flag":
+            raise ConfigError("pinned='pole' needs layout='flag' (the flag hangs from the pole)")
+        thickness = 0.8 * spacing if thickness is None else _validate.positive("thickness", thickness)
+        if thickness >= spacing:
+            raise ConfigError(f"thickness must be below the shortest rest length, the spacing {spacing:g} m "
+                              f"(got {thickness:g})")
+        substeps = _DEFAULT_SUBSTEPS[model] if substeps is None else substeps
+        for name, flag in (("ground", ground), ("self_collision", self_collision)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ConfigError(f"{name} must be True or False (got {flag!r})")
+        pole_height = _validate.positive("pole_height", pole_height, high=1000.0)
+        if layout == "flag" and ground and pole_height - (ny - 1) * spacing <= 0.5 * thickness:
+            raise ConfigError(f"pole_height must exceed the flag's height {(ny - 1) * spacing:g} m plus half the "
+                              f"thickness so the flag starts above the ground (got {pole_height:g})")
+        self.params = {
+            "nx": nx, "ny": ny, "spacing": spacing,
+            "areal_density": _validate.positive("areal_density", areal_density, high=1e4),
+            "model": model,
+            "integrator": _validate.choice("integrator", integrator, integrators.METHODS),
+            "substeps": _validate.integer("substeps", substeps, low=1, high=10_000),
+            "compliance": _per_kind("compliance", compliance),
+            "stiffness": _per_kind("stiffness", stiffness),
+            "damping": _per_kind("damping", damping),
+            "linear_damping": _validate.number("linear_damping", linear_damping, low=0.0, high=1e3),
+            "wind": _point("wind", wind),
+            "gust_strength": _validate.number("gust_strength", gust_strength, low=0.0, high=2.0),
+            "gust_frequency": _validate.number("gust_frequency", gust_frequency, low=0.0, high=100.0),
+            "air_density": _validate.number("air_density", air_density, low=0.0, high=1e4),
+            "drag_coefficient": _validate.number("drag_coefficient", drag_coefficient, low=0.0, high=100.0),
+            "lift_coefficient": _validate.number("lift_coefficient", lift_coefficient, low=-100.0, high=100.0),
+            "layout": layout, "pinned": pinned,
+            "pole_radius": _validate.positive("pole_radius", pole_radius, high=100.0),
+            "pole_height": pole_height,
+            "sheet_height": _validate.number("sheet_height", sheet_height, low=-1e4, high=1e4),
+            "ground": bool(ground),
+            "friction": _validate.number("friction", friction, low=0.0, high=10.0),
+            "colliders": _colliders(colliders),
+            "self_collision": bool(self_collision), "thickness": thickness,
+            "self_friction": _validate.number("self_friction", self_friction, low=0.0, high=1.0),
+            "gravity": _point("gravity", gravity),
+            "seed": _validate.integer("seed", seed, low=0),
+        }
+        self.model, self._initial = build_cloth(self.params)
+        self._start()
+
+    # --- Scene interface ---------------------------------------------------------------------
+    def _initial_state(self) -> ClothState:
+        initial = self._initial
+        return ClothState(**{name: array.copy() for name, array in vars(initial).items()})
+
+    def _advance(self, dt: float) -> None:
+        step(self.model, self.state, dt)
+
+    def _divergence(self) -> str | None:
+        """Non-finite state, a particle faster than MAX_SPEED (500 m/s) or an edge stretched MAX_STRAIN (10x).
+
+        No cloth scene moves at hundreds of m/s; an unstable explicit integrator passes the bound
+        within a few steps because its error grows geometrically.
+        """
+        reason = super()._divergence()
+        if reason is not None:
+            return reason
+        speed = _max_speed(self.state.velocities)
+        if speed > MAX_SPEED:
+            return f"a particle moves at {speed:.3g} m/s, above {MAX_SPEED:g} m/s"
+        strain = constraints.max_strain(self.state.positions, self.model.pairs, self.model.rest_lengths)
+        if strain > MAX_STRAIN:
+            return f"an edge is stretched {strain:.3g} times its rest length"
+        return None
+
+    def energy(self) -> dict[str, float]:
+        """Kinetic, potential (gravity + elastic) and total energy in J.
+
+        Elastic energy is 1/2 k C^2 per spring, or 1/2 C^2 / alpha per XPBD constraint with
+        alpha > 0 (an inextensible constraint stores none).
+        """
+        m = self.model
+        kinetic = 0.5 * float(np.sum(m.mass * np.einsum("ij,ij->i", self.state.velocities, self.state.velocities)))
+        gravity = -float(np.sum(m.mass * (self.state.positions @ m.gravity)))
+        if m.model == "springs":
+            stiffness = m.stiffness
+        else:
+            stiffness = np.divide(1.0, m.compliance, out=np.zeros_like(m.compliance), where=m.compliance > 0.0)
+        potential = gravity + _elastic_energy(self.state.positions, m.pairs, m.rest_lengths, stiffness)
+        return {"kinetic": kinetic, "potential": potential, "total": kinetic + potential}
+
+    def draw(self) -> DrawList:
+        """The cloth mesh with per-vertex normals, the pole, the colliders and the ground."""
+        m = self.model
+        vertex_normals(self.state.positions, m.triangles, m.vertex_triangle_start, m.vertex_triangles, m.normals)
+        drawing = DrawList(meshes=[Mesh(self.state.positions, m.triangles, m.normals, color=(0.8, 0.15, 0.1),
+                                        double_sided=True)])
+        capsules = np.concatenate([m.pole, m.capsules])
+        if len(capsules):
+            drawing.capsules.append(Capsules(capsules[:, 0:3], capsules[:, 3:6], capsules[:, 6].copy()))
+        if len(m.spheres):
+            drawing.spheres.append(Spheres(m.spheres[:, :3], m.spheres[:, 3].copy()))
+        if len(m.boxes):
+            drawing.boxes.append(Boxes(m.boxes[:, :3], m.boxes[:, 3:]))
+        if m.ground:
+            low, high = self.state.positions.min(axis=0), self.state.positions.max(axis=0)
+            extent = max(float(np.max(high - low)), 1.0) + 2.0
+            centre = 0.5 * (low + high)
+            drawing.boxes.append(Boxes(np.array([[centre[0] - extent, m.ground_height - 0.02, centre[2] - extent]]),
+                                       np.array([[centre[0] + extent, m.ground_height, centre[2] + extent]]),
+                                       colors=np.array([[0.45, 0.5, 0.45]])))
+        return drawing
+
+    # --- views -------------------------------------------------------------------------------
+    @property
+    def positions(self) -> np.ndarray:
+        """Particle positions (N, 3), m (a view of the state)."""
+        return self.state.positions
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Particle velocities (N, 3), m/s (a view of the state)."""
+        return self.state.velocities
+
+    @property
+    def triangles(self) -> np.ndarray:
+        """Mesh triangles (T, 3), counter-clockwise seen from the front."""
+        return self.model.triangles
+
+    @property
+    def wind(self) -> np.ndarray:
+        """Mean wind velocity (3,), m/s (a read-only copy; assign to change it)."""
+        return self.state.wind.copy()
+
+    @wind.setter
+    def wind(self, value) -> None:
+        np.copyto(self.state.wind, _validate.vector("wind", value))
