@@ -47,14 +47,21 @@ def coefficients(dt: float, dtype) -> np.ndarray:
     return np.array([dt, dt / 2.0, dt / 6.0, dt * dt, 1.5 * dt], dtype=dtype)
 
 
+# Each kernel walks the state as flat (3N,) views: one element-wise loop that LLVM vectorises.
+# The (N, 3) double loop did not vectorise and ran 2-3x slower (measured on 10^6 particles).
+# One view per statement: with tuple unpacking (``xf, df = x.reshape(-1), ...``) the parallel
+# compiler lost track of the aliasing and dropped the writes (caught by the serial-vs-parallel test).
+
 def _euler(accel, args, x, v, t, c, work, count):
     a = work[0]
     accel(x, v, t, a, *args)
     h = c[_H]
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            x[i, k] += h * v[i, k]
-            v[i, k] += h * a[i, k]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    af = a.reshape(-1)
+    for j in prange(xf.shape[0]):
+        xf[j] += h * vf[j]
+        vf[j] += h * af[j]
     count[0] += 1
 
 
@@ -62,99 +69,117 @@ def _symplectic_euler(accel, args, x, v, t, c, work, count):
     a = work[0]
     accel(x, v, t, a, *args)
     h = c[_H]
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            v[i, k] += h * a[i, k]
-            x[i, k] += h * v[i, k]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    af = a.reshape(-1)
+    for j in prange(xf.shape[0]):
+        velocity = vf[j] + h * af[j]
+        vf[j] = velocity
+        xf[j] += h * velocity
     count[0] += 1
 
 
 def _verlet(accel, args, x, v, t, c, work, count):
-    # work[0] = x_{n-1}, work[1] = a_n (evaluated at the end of the previous step).
-    previous, a = work[0], work[1]
+    # Summed form (Hairer, Lubich & Wanner, Geometric Numerical Integration, VIII.5): keep the
+    # displacement d_n = x_n - x_{n-1} instead of x_{n-1}, so round-off grows like n eps instead
+    # of n^2 eps (it matters in float32).  work[0] = d_n, work[1] = a_n (from the previous step).
     h, half_h, h2 = c[_H], c[_HALF_H], c[_H2]
+    a = work[1]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    df = work[0].reshape(-1)
+    af = a.reshape(-1)
     if count[0] == 0:
         accel(x, v, t, a, *args)
-        for i in prange(x.shape[0]):
-            for k in range(3):  # x_{-1} from the backward Taylor step, so the recursion starts
-                previous[i, k] = x[i, k] - h * v[i, k] + half_h * h * a[i, k]
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            current = x[i, k]
-            x[i, k] = (current - previous[i, k]) + current + h2 * a[i, k]
-            previous[i, k] = current
+        for j in prange(xf.shape[0]):  # d_0 = x_0 - x_{-1} from the backward Taylor step
+            df[j] = h * vf[j] - half_h * h * af[j]
+    for j in prange(xf.shape[0]):  # x_{n+1} = 2 x_n - x_{n-1} + h^2 a_n, as d += h^2 a; x += d
+        d = df[j] + h2 * af[j]
+        df[j] = d
+        xf[j] += d
+        # v_{n+1/2} = d_{n+1}/h: velocity-dependent forces see the half-step velocity, as in
+        # velocity Verlet.
+        vf[j] = d / h
     accel(x, v, t + h, a, *args)
-    for i in prange(x.shape[0]):
-        for k in range(3):  # v_{n+1} = (x_{n+1} - x_n)/h + h/2 a_{n+1}: second order, as in velocity Verlet
-            v[i, k] = (x[i, k] - previous[i, k]) / h + half_h * a[i, k]
+    for j in prange(xf.shape[0]):  # v_{n+1} = v_{n+1/2} + h/2 a_{n+1}: second order
+        vf[j] += half_h * af[j]
     count[0] += 1
 
 
 def _velocity_verlet(accel, args, x, v, t, c, work, count):
     a = work[0]  # a_n, kept from the previous step (first same as last)
     h, half_h = c[_H], c[_HALF_H]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    af = a.reshape(-1)
     if count[0] == 0:
         accel(x, v, t, a, *args)
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            v[i, k] += half_h * a[i, k]
-            x[i, k] += h * v[i, k]
+    for j in prange(xf.shape[0]):
+        velocity = vf[j] + half_h * af[j]
+        vf[j] = velocity
+        xf[j] += h * velocity
     accel(x, v, t + h, a, *args)
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            v[i, k] += half_h * a[i, k]
+    for j in prange(xf.shape[0]):
+        vf[j] += half_h * af[j]
     count[0] += 1
 
 
 def _rk4(accel, args, x, v, t, c, work, count):
     # work: 0 stage x, 1 stage v, 2 stage a, 3 sum of x slopes, 4 sum of v slopes.
-    xs, vs, a, sum_x, sum_v = work[0], work[1], work[2], work[3], work[4]
+    xs, vs, a = work[0], work[1], work[2]
     h, half_h, sixth_h = c[_H], c[_HALF_H], c[_SIXTH_H]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    xsf = xs.reshape(-1)
+    vsf = vs.reshape(-1)
+    af = a.reshape(-1)
+    sum_x = work[3].reshape(-1)
+    sum_v = work[4].reshape(-1)
     accel(x, v, t, a, *args)  # k1 = (v, a)
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            sum_x[i, k] = v[i, k]
-            sum_v[i, k] = a[i, k]
-            xs[i, k] = x[i, k] + half_h * v[i, k]
-            vs[i, k] = v[i, k] + half_h * a[i, k]
+    for j in prange(xf.shape[0]):
+        sum_x[j] = vf[j]
+        sum_v[j] = af[j]
+        xsf[j] = xf[j] + half_h * vf[j]
+        vsf[j] = vf[j] + half_h * af[j]
     for stage in range(2):  # k2 and k3, both taken at t + h/2 and weighted 2
         accel(xs, vs, t + half_h, a, *args)
         step = half_h if stage == 0 else h
-        for i in prange(x.shape[0]):
-            for k in range(3):
-                slope_x = vs[i, k]
-                sum_x[i, k] += slope_x + slope_x
-                sum_v[i, k] += a[i, k] + a[i, k]
-                xs[i, k] = x[i, k] + step * slope_x
-                vs[i, k] = v[i, k] + step * a[i, k]
+        for j in prange(xf.shape[0]):
+            slope_x, slope_v = vsf[j], af[j]
+            sum_x[j] += slope_x + slope_x
+            sum_v[j] += slope_v + slope_v
+            xsf[j] = xf[j] + step * slope_x
+            vsf[j] = vf[j] + step * slope_v
     accel(xs, vs, t + h, a, *args)  # k4
-    for i in prange(x.shape[0]):
-        for k in range(3):
-            x[i, k] += sixth_h * (sum_x[i, k] + vs[i, k])
-            v[i, k] += sixth_h * (sum_v[i, k] + a[i, k])
+    for j in prange(xf.shape[0]):
+        xf[j] += sixth_h * (sum_x[j] + vsf[j])
+        vf[j] += sixth_h * (sum_v[j] + af[j])
     count[0] += 1
 
 
 def _ab2(accel, args, x, v, t, c, work, count):
     # work: 0 a_n, 1 v_{n-1}, 2 a_{n-1}.
-    a, previous_v, previous_a = work[0], work[1], work[2]
+    a = work[0]
     h, half_h, three_half_h = c[_H], c[_HALF_H], c[_THREE_HALF_H]
+    xf = x.reshape(-1)
+    vf = v.reshape(-1)
+    af = a.reshape(-1)
+    previous_v = work[1].reshape(-1)
+    previous_a = work[2].reshape(-1)
     accel(x, v, t, a, *args)
     if count[0] == 0:  # the thesis starts AB2 with one explicit Euler step
-        for i in prange(x.shape[0]):
-            for k in range(3):
-                previous_v[i, k] = v[i, k]
-                previous_a[i, k] = a[i, k]
-                x[i, k] += h * v[i, k]
-                v[i, k] += h * a[i, k]
+        for j in prange(xf.shape[0]):
+            previous_v[j] = vf[j]
+            previous_a[j] = af[j]
+            xf[j] += h * vf[j]
+            vf[j] += h * af[j]
     else:
-        for i in prange(x.shape[0]):
-            for k in range(3):
-                vn, an = v[i, k], a[i, k]
-                x[i, k] += three_half_h * vn - half_h * previous_v[i, k]
-                v[i, k] += three_half_h * an - half_h * previous_a[i, k]
-                previous_v[i, k] = vn
-                previous_a[i, k] = an
+        for j in prange(xf.shape[0]):
+            vn, an = vf[j], af[j]
+            xf[j] += three_half_h * vn - half_h * previous_v[j]
+            vf[j] += three_half_h * an - half_h * previous_a[j]
+            previous_v[j] = vn
+            previous_a[j] = an
     count[0] += 1
 
 
@@ -164,6 +189,19 @@ def _run(step, accel, args, x, v, t0, c, n_steps, work, count):
     for n in range(n_steps):
         step(accel, args, x, v, t, c, work, count)
         t = t0 + (n + 1) * c[_H]
+
+
+def _record(step, accel, args, x, v, t0, c, every, work, count, xs, vs):
+    """Like :func:`_run`, storing the state after every ``every`` steps in ``xs[m]``, ``vs[m]``."""
+    n = 0
+    for m in range(xs.shape[0]):
+        for _ in range(every):
+            step(accel, args, x, v, t0 + n * c[_H], c, work, count)
+            n += 1
+        for i in range(x.shape[0]):
+            for k in range(3):
+                xs[m, i, k] = x[i, k]
+                vs[m, i, k] = v[i, k]
 
 
 @dataclass(frozen=True)
@@ -204,6 +242,21 @@ class Integrator:
         """Advance ``x``, ``v`` in place by one step with coefficients ``c`` (:func:`coefficients`)."""
         self.kernel(x.shape[0])(accel, args, x, v, t, c, work, count)
 
+    def run(self, accel, args: tuple, x: np.ndarray, v: np.ndarray, t0: float, c: np.ndarray,
+            n_steps: int, work: np.ndarray, count: np.ndarray) -> None:
+        """Advance ``x``, ``v`` in place by ``n_steps`` steps in one compiled loop.
+
+        Continues from ``work``/``count``, so consecutive calls equal one long run.  Arguments
+        are not validated (this is the inner loop behind :func:`integrate`).
+        """
+        _run_compiled(self.kernel(x.shape[0]), accel, args, x, v, t0, c, n_steps, work, count)
+
+    def record(self, accel, args: tuple, x: np.ndarray, v: np.ndarray, t0: float, c: np.ndarray,
+               every: int, work: np.ndarray, count: np.ndarray, xs: np.ndarray, vs: np.ndarray) -> None:
+        """Like :meth:`run` for ``len(xs) * every`` steps, storing the state after each
+        ``every`` steps into ``xs`` and ``vs`` (M, N, 3), preallocated by the caller."""
+        _record_compiled(self.kernel(x.shape[0]), accel, args, x, v, t0, c, every, work, count, xs, vs)
+
 
 def _make(name: str, function, order: int, symplectic: bool, work_arrays: int) -> Integrator:
     return Integrator(name, order, symplectic, work_arrays,
@@ -223,6 +276,7 @@ METHODS: dict[str, Integrator] = {
 ORDER: dict[str, int] = {name: method.order for name, method in METHODS.items()}
 
 _run_compiled = numba.njit(_run)
+_record_compiled = numba.njit(_record)
 
 
 def get(method: str) -> Integrator:
@@ -231,7 +285,7 @@ def get(method: str) -> Integrator:
 
 
 def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0.0,
-              args: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+              args: tuple = (), parallel: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Integrate x'' = accel(x, v, t) from (x0, v0) at t0 for ``n_steps`` steps of ``dt``.
 
     Parameters
@@ -250,6 +304,9 @@ def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0
         Start time in s.
     args : tuple
         Extra arguments passed to ``accel`` after ``out``.
+    parallel : bool or None
+        Force the parallel (True) or serial (False) kernel; None picks by N
+        (``PARALLEL_THRESHOLD``).  Both give bitwise identical results.
 
     Returns
     -------
@@ -276,7 +333,12 @@ def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0
     t0 = _validate.number("t0", t0)
     if not isinstance(args, tuple):
         raise ConfigError(f"args must be a tuple (got {type(args).__name__})")
+    if parallel not in (None, True, False):
+        raise ConfigError(f"parallel must be None, True or False (got {parallel!r})")
     work, count = integrator.workspace(x)
-    _run_compiled(integrator.kernel(x.shape[0]), accel, args, x, v, t0, coefficients(dt, x.dtype),
-                  n_steps, work, count)
+    if parallel is None:
+        kernel = integrator.kernel(x.shape[0])
+    else:
+        kernel = integrator.parallel if parallel else integrator.serial
+    _run_compiled(kernel, accel, args, x, v, t0, coefficients(dt, x.dtype), n_steps, work, count)
     return x, v
