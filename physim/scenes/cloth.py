@@ -63,7 +63,7 @@ KINDS = ("stretch", "shear", "bend")
 MODELS = ("xpbd", "springs")
 LAYOUTS = ("flag", "sheet")
 PINS = ("pole", "corners", None)
-_DEFAULT_SUBSTEPS = {"xpbd": 10, "springs": 40}
+_DEFAULT_SUBSTEPS = {"xpbd": 40, "springs": 40}
 # Gusts: G(s) = sum a_k sin(2 pi f r_k s + phi_k) / sum a_k with these ratios r_k and weights a_k.
 _GUST_RATIOS = np.array([1.0, 1.93, 3.71])
 _GUST_WEIGHTS = np.array([1.0, 0.6, 0.35])
@@ -1057,7 +1057,7 @@ class Cloth(Scene):
     integrator : str
         A method of :data:`physim.integrators.METHODS` (springs model only).
     substeps : int or None
-        Substeps per :meth:`step`; default 10 (xpbd) or 40 (springs).
+        Substeps per :meth:`step`; default 40 (both models).
     compliance : float or [stretch, shear, bend]
         XPBD compliance (m/N), >= 0; 0 is inextensible.  Default [0, 1e-4, 1e-2].
     stiffness, damping : float or [stretch, shear, bend]

@@ -1,0 +1,118 @@
+"""XPBD distance constraints: colouring, the compliance term, tethers, thread independence."""
+
+import numpy as np
+import pytest
+
+from physim import ConfigError, constraints
+from physim.scenes.cloth import grid_topology
+
+
+def grid_constraints(nx, ny, compliance=0.0):
+    pairs, _, _ = grid_topology(nx, ny)
+    rows, columns = np.divmod(np.arange(nx * ny), nx)
+    positions = np.stack([columns * 0.1, -rows * 0.1, np.zeros(nx * ny)], axis=1)
+    rest = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
+    return positions, constraints.build(pairs, rest, compliance, nx * ny)
+
+
+def test_colours_are_independent_batches_and_a_grid_needs_twelve():
+    _, built = grid_constraints(17, 11)
+    # every interior particle has 4 stretch + 4 shear + 4 bend constraints: 12 colours is the least possible
+    assert built.n_colours == 12
+    for c in range(built.n_colours):
+        members = built.pairs[built.colour_starts[c]:built.colour_starts[c + 1]].reshape(-1)
+        assert np.unique(members).size == members.size, f"colour {c} shares a particle"
+    assert built.colour_starts[-1] == built.pairs.shape[0]
+
+
+def test_build_keeps_every_constraint_and_reports_the_order():
+    pairs = np.array([[0, 1], [1, 2], [2, 3], [0, 3]])
+    built = constraints.build(pairs, [1.0, 2.0, 3.0, 4.0], 0.0, 4)
+    np.testing.assert_array_equal(built.pairs, pairs[built.order])
+    np.testing.assert_array_equal(built.rest_lengths, np.array([1.0, 2.0, 3.0, 4.0])[built.order])
+    assert built.n_colours == 2  # a 4-cycle is bipartite in its edges
+
+
+@pytest.mark.parametrize("compliance", [0.0, 1e-3, 1e-1])
+def test_one_pass_applies_the_xpbd_compliance_term(compliance):
+    # two unit masses 1.5 m apart, rest 1 m: dlambda = -C / (w1 + w2 + alpha / h^2)
+    x = np.array([[0.0, 0.0, 0.0], [1.5, 0.0, 0.0]])
+    built = constraints.build(np.array([[0, 1]]), 1.0, compliance, 2)
+    h = 0.01
+    constraints.solve(x, np.ones(2), built.pairs, built.rest_lengths, built.compliance, built.colour_starts,
+                      1.0 / h**2, 1)
+    alpha_tilde = compliance / h**2
+    expected_length = 1.5 - 0.5 * 2.0 / (2.0 + alpha_tilde)
+    assert x[1, 0] - x[0, 0] == pytest.approx(expected_length, rel=1e-12)
+    assert x[0, 0] + x[1, 0] == pytest.approx(1.5, abs=1e-12)  # equal masses: the centre does not move
+
+
+def test_pinned_particle_does_not_move_and_the_free_one_takes_all():
+    x = np.array([[0.0, 0.0, 0.0], [0.0, -2.0, 0.0]])
+    built = constraints.build(np.array([[0, 1]]), 1.0, 0.0, 2)
+    constraints.solve(x, np.array([0.0, 1.0]), built.pairs, built.rest_lengths, built.compliance,
+                      built.colour_starts, 1e4, 1)
+    np.testing.assert_allclose(x, [[0.0, 0.0, 0.0], [0.0, -1.0, 0.0]], atol=1e-15)
+
+
+def test_repeated_passes_restore_a_crumpled_grid():
+    positions, built = grid_constraints(8, 8)
+    rng = np.random.default_rng(3)
+    x = positions + rng.normal(scale=0.01, size=positions.shape)
+    x[:, 2] = 0.0  # in-plane: the flat grid is the only state that meets every constraint
+    for _ in range(2000):
+        constraints.solve(x, np.ones(64), built.pairs, built.rest_lengths, built.compliance, built.colour_starts,
+                          1e4, 1)
+    lengths = np.linalg.norm(x[built.pairs[:, 0]] - x[built.pairs[:, 1]], axis=1)
+    np.testing.assert_allclose(lengths, built.rest_lengths, rtol=1e-6)
+    assert abs(constraints.max_strain(x, built.pairs, built.rest_lengths)) < 1e-6
+
+
+def test_parallel_chunks_give_the_same_bits_as_serial():
+    positions, built = grid_constraints(40, 30, compliance=1e-4)
+    rng = np.random.default_rng(1)
+    start = positions + rng.normal(scale=0.01, size=positions.shape)
+    inv_mass = rng.uniform(0.5, 2.0, size=positions.shape[0])
+    inv_mass[:3] = 0.0
+    results = []
+    for chunks in (1, 2, 7):
+        x = start.copy()
+        for _ in range(5):
+            constraints.solve(x, inv_mass, built.pairs, built.rest_lengths, built.compliance,
+                              built.colour_starts, 3.6e5, chunks)
+        results.append(x)
+    assert np.array_equal(results[0], results[1]) and np.array_equal(results[0], results[2])
+
+
+def test_tethers_pull_only_overstretched_particles_back_to_their_length():
+    rest = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    inv_mass = np.array([0.0, 1.0, 1.0, 0.0])
+    anchors, lengths = constraints.tethers(rest, inv_mass)
+    np.testing.assert_array_equal(anchors, [-1, 0, 0, -1])  # particle 2 is nearer pin 0 (2 m) than pin 3 (3 m)
+    np.testing.assert_allclose(lengths[1:3], [1.0, 2.0])
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 3.0, 0.0], [0.0, 1.0, 0.0], [5.0, 0.0, 0.0]])
+    constraints.solve_tethers(x, anchors, lengths, 1)
+    np.testing.assert_allclose(x[1], [0.0, 1.0, 0.0])  # 3 m away, pulled back to 1 m along its direction
+    np.testing.assert_allclose(x[2], [0.0, 1.0, 0.0])  # 1 m away with a 2 m tether: slack, untouched
+
+
+def test_incidence_lists_every_constraint_at_both_ends():
+    pairs = np.array([[0, 2], [2, 1], [1, 0]])
+    start, index, sign = constraints.incidence(pairs, 3)
+    for i in range(3):
+        entries = {(int(index[e]), float(sign[e])) for e in range(start[i], start[i + 1])}
+        expected = {(k, 1.0) for k in range(3) if pairs[k, 0] == i} | {(k, -1.0) for k in range(3) if pairs[k, 1] == i}
+        assert entries == expected
+
+
+@pytest.mark.parametrize("pairs, rest, compliance", [
+    (np.array([[0, 0]]), 1.0, 0.0),          # a particle with itself
+    (np.array([[0, 5]]), 1.0, 0.0),          # index out of range
+    (np.array([0, 1]), 1.0, 0.0),            # not (M, 2)
+    (np.array([[0, 1]]), -1.0, 0.0),         # negative rest length
+    (np.array([[0, 1]]), 1.0, -1e-3),        # negative compliance
+    (np.array([[0, 1]]), 1.0, np.nan),       # non-finite compliance
+])
+def test_bad_constraints_raise_config_error(pairs, rest, compliance):
+    with pytest.raises(ConfigError):
+        constraints.build(pairs, rest, compliance, 3)
