@@ -182,6 +182,8 @@ def _collide_capsules(i, x, previous, margin, friction, capsules, touched):
 @numba.njit(cache=True, error_model="numpy")
 def _collide_range(start, end, x, previous, inv_mass, margin, friction, ground, ground_height, pole, spheres,
                    capsules, boxes, touched):
+    if not ground and pole.shape[0] + spheres.shape[0] + capsules.shape[0] + boxes.shape[0] == 0:
+        return
     for i in range(start, end):
         if inv_mass[i] == 0.0:
             continue
