@@ -12,13 +12,13 @@ import pytest
 
 moderngl = pytest.importorskip("moderngl")
 
-from physim.draw import Boxes, Capsules, DrawList, Mesh, Spheres  # noqa: E402
+from physim.draw import Boxes, DrawList, Spheres  # noqa: E402
 from physim.scenes.base import Scene  # noqa: E402
 from viewer.app import Viewer  # noqa: E402
 from viewer.camera import OrbitCamera  # noqa: E402
 from viewer.headless import Offscreen, create_context, render_frames  # noqa: E402
 from viewer.interpolation import interpolate, snapshot  # noqa: E402
-from viewer.renderer import MESH_COLOR, SPHERE_COLOR  # noqa: E402
+from viewer.renderer import SPHERE_COLOR  # noqa: E402
 
 SIZE = (640, 360)
 
@@ -30,7 +30,7 @@ class FallingState:
 
 
 class FallingBalls(Scene):
-    """A tiny stand-in scene: balls falling onto y = 0 in a wire box, with a bar and a sheet."""
+    """A tiny stand-in scene: balls falling onto y = 0 in a wire box."""
 
     scene_name = "falling"
 
@@ -72,22 +72,7 @@ class FallingBalls(Scene):
         )
 
 
-class Sheet(FallingBalls):
-    """A second fake: a hanging sheet (mesh) that sways, and a pole (capsule)."""
-
-    def draw(self):
-        g = np.linspace(-1.0, 1.0, 12)
-        x, y = np.meshgrid(g, g)
-        sway = 0.3 * np.sin(2.0 * self.time)
-        vertices = np.stack([x.ravel() + sway, y.ravel() + 2.0, 0.2 * x.ravel() ** 2], 1)
-        i = np.arange(11)
-        a = (i[:, None] * 12 + i[None, :]).ravel()
-        triangles = np.concatenate([np.stack([a, a + 1, a + 12], 1), np.stack([a + 1, a + 13, a + 12], 1)])
-        return DrawList(capsules=[Capsules(np.array([[-1.1, 0.0, 0.0]]), np.array([[-1.1, 3.2, 0.0]]), 0.05)],
-                        meshes=[Mesh(vertices, triangles, None, MESH_COLOR, True)])
-
-
-FAKES = {"granular": FallingBalls, "cloth": Sheet}  # the cradle is physim's own
+FAKES = {"granular": FallingBalls}  # the cradle and the cloth are physim's own
 
 
 @pytest.fixture(scope="module")
@@ -119,9 +104,9 @@ def _frames(viewer, frames):
 
 def _colour_fraction(image, colour, tolerance=0.25):
     """Fraction of pixels whose hue matches ``colour`` (RGB normalised to unit brightness)."""
-    pixels = image / np.maximum(np.linalg.norm(image, axis=2, keepdims=True), 1e-6)
+    pixels = image / np.maximum(np.linalg.norm(image, axis=-1, keepdims=True), 1e-6)
     target = np.asarray(colour) / np.linalg.norm(colour)
-    return float(np.mean(np.linalg.norm(pixels - target, axis=2) < tolerance))
+    return float(np.mean(np.linalg.norm(pixels - target, axis=-1) < tolerance))
 
 
 def _where_drawn(viewer, kind):
@@ -163,6 +148,44 @@ def test_cradle_balls_sit_in_the_lower_middle_and_swing(ctx):
     assert np.abs(last - first).mean() > 0.001  # the balls have swung
 
 
+def test_cloth_colour_covers_the_flag_and_it_flaps(ctx):
+    view = Viewer(ctx, log=lambda text: None)
+    view.load_scene("cloth")
+    first, last = _frames(view, 61)
+    mask, projected = _where_drawn(view, "meshes")
+    rows, columns = np.nonzero(mask)
+    assert mask.mean() > 0.05  # the flag is a large part of the frame
+    assert _colour_fraction(last[mask], view.current.meshes[0].color, 0.3) > 0.7  # and it is red
+    # Where the flag's vertices project, the flag is drawn.
+    assert abs(columns.mean() - projected[:, 0].mean()) < 0.1 * SIZE[0]
+    assert abs(rows.mean() - projected[:, 1].mean()) < 0.1 * SIZE[1]
+    assert np.abs(last - first).mean() > 0.002  # the wind moved it
+
+
+def test_ctrl_drag_pulls_a_cloth_vertex_towards_the_cursor(ctx):
+    def run(pull):
+        view = Viewer(ctx, log=lambda text: None)
+        view.load_scene("cloth")
+        view.paused = True
+        index = int(np.argmax(np.linalg.norm(view.scene.positions - view.scene.positions[0], axis=1)))
+        vertex = view.scene.positions[index].copy()  # the corner farthest from the first (pinned) one
+        clip = np.append(vertex, 1.0) @ (view.camera.projection(SIZE[0] / SIZE[1]) @ view.camera.view()).T
+        x, y = (0.5 * clip[:2] / clip[3] + 0.5) * SIZE
+        view.mouse_press(x, y, "left", ctrl=True, size=SIZE)
+        assert view.grab is not None
+        index = view.grab["index"]
+        view.mouse_drag(x, y + 100, 0, 100, "left", SIZE)  # up the screen
+        origin, direction = view.grab["ray"]
+        goal = origin + view.grab["depth"] * direction
+        if not pull:
+            view.mouse_release()
+        for _ in range(20):
+            view.single_step()
+        return np.linalg.norm(view.scene.positions[index] - goal)
+
+    assert run(pull=True) < 0.5 * run(pull=False)
+
+
 def test_frame_is_not_blank_shows_the_balls_in_the_middle_and_moves(viewer):
     first, last = _frames(viewer, 61)
     assert first.std() > 0.05  # not one flat colour
@@ -176,14 +199,6 @@ def test_frame_is_not_blank_shows_the_balls_in_the_middle_and_moves(viewer):
     upper = slice(height // 4, height // 2)
     assert _colour_fraction(last[upper, width // 4: 3 * width // 4], SPHERE_COLOR) < \
         0.5 * _colour_fraction(first[upper, width // 4: 3 * width // 4], SPHERE_COLOR)
-
-
-def test_mesh_scene_shows_the_sheet_colour_and_it_moves(ctx):
-    view = Viewer(ctx, factories=FAKES, log=lambda text: None)
-    view.load_scene("cloth")
-    first, last = _frames(view, 61)
-    assert _colour_fraction(first, MESH_COLOR, 0.3) > 0.05
-    assert np.abs(last - first).mean() > 0.002
 
 
 def test_draw_calls_do_not_depend_on_particle_count(ctx, monkeypatch):
@@ -278,7 +293,10 @@ def test_keys_switch_reset_pause_and_single_step(viewer):
     viewer.update(2 / 60)
     assert not viewer.paused and viewer.scene.steps == 3
     viewer.key("3")
-    assert viewer.scene_name == "cloth" and isinstance(viewer.scene, Sheet) and viewer.scene.steps == 0
+    assert viewer.scene_name == "cloth" and type(viewer.scene).__name__ == "Cloth" and viewer.scene.steps == 0
+    wind = viewer.scene.wind
+    viewer.key("-")  # weaker wind, same direction
+    np.testing.assert_allclose(viewer.scene.wind, 0.8 * wind)
     viewer.key("2")
     assert viewer.scene_name == "cradle" and type(viewer.scene).__name__ == "NewtonsCradle"
     viewer.key("+")  # one more lifted ball: the cradle is rebuilt with lifted=2
