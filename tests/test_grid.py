@@ -265,3 +265,17 @@ def test_grid_pairs_on_a_callers_grid_with_points_outside_the_box():
     np.testing.assert_array_equal(grid.grid_pairs(hashed, 0.1), brute_pairs(positions, 0.1))
     with pytest.raises(ConfigError, match="radius must be <="):
         grid.grid_pairs(box, 0.1001)
+
+
+def test_points_exactly_on_and_next_to_cell_boundaries():
+    # cell edge 0.5 m exactly: coordinates on the boundaries, and one ulp-ish either side of them
+    rng = np.random.default_rng(11)
+    base = rng.integers(0, 6, size=(600, 3)) * 0.5
+    offsets = rng.choice([0.0, 1e-12, -1e-12, 0.2, -0.2], size=(600, 3))
+    positions = base + offsets
+    box = grid.UniformGrid(0.5, origin=(0, 0, 0), dims=(6, 6, 6)).build(positions)
+    radius = 0.5 / (1 + grid.CELL_MARGIN)
+    result = grid.grid_pairs(box, radius)
+    np.testing.assert_array_equal(result, brute_pairs(positions, radius))
+    assert len(result) > 600
+    assert_pairs_equal(positions, radius)
