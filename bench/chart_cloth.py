@@ -149,7 +149,7 @@ def accuracy_chart(quick: bool) -> Path:
     return path
 
 
-def _stable(stiffness: float, substeps: int, **kwargs) -> bool:
+def _stable(substeps: int, **kwargs) -> bool:
     scene = Cloth(nx=8, ny=8, spacing=0.1, areal_density=10.0, substeps=substeps, layout="sheet",
                   pinned="corners", ground=False, air_density=0.0, self_collision=False, **kwargs)
     try:
@@ -165,11 +165,11 @@ def stability_chart(quick: bool) -> Path:
     candidates = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512)
     largest = {method: [] for method in SPRING_METHODS}
     for method, stiffness in tqdm([(m, k) for m in SPRING_METHODS for k in stiffnesses], desc="cloth stability"):
-        needed = next((n for n in candidates if _stable(stiffness, n, model="springs", integrator=method,
-                                                          stiffness=stiffness, damping=1.0)), None)
+        needed = next((n for n in candidates if _stable(n, model="springs", integrator=method, stiffness=stiffness,
+                                                          damping=1.0)), None)
         largest[method].append(FRAME / needed if needed else np.nan)
-    xpbd = [FRAME if _stable(1.0 / k, 1, compliance=1.0 / k) else np.nan for k in stiffnesses]
-    rigid = _stable(math.inf, 1, compliance=0.0)
+    xpbd = [FRAME if _stable(1, compliance=1.0 / k) else np.nan for k in stiffnesses]
+    rigid = _stable(1, compliance=0.0)
 
     figure, axis = plt.subplots(figsize=(7.5, 5))
     for method in SPRING_METHODS:

@@ -8,6 +8,7 @@ frame of the "small steps" XPBD scheme (Macklin et al. 2019)::
     per substep h:   wind forces per triangle   -> gathered per vertex
                      predict  v += h (g + f / m),  x_prev = x,  x += h v
                      solve    distance constraints, one coloured pass (physim.constraints)
+                     tethers  no particle farther from its nearest pin than at rest
                      separate particles closer than the thickness (self-collision, friction)
                      project out of ground, pole and colliders (friction)
                      velocity v = (x - x_prev) / h
@@ -63,7 +64,8 @@ KINDS = ("stretch", "shear", "bend")
 MODELS = ("xpbd", "springs")
 LAYOUTS = ("flag", "sheet")
 PINS = ("pole", "corners", None)
-_DEFAULT_SUBSTEPS = {"xpbd": 40, "springs": 40}
+#: Substeps per step of both models: below 1% stretch for the default flag (docs/physics/cloth.md).
+DEFAULT_SUBSTEPS = 40
 # Gusts: G(s) = sum a_k sin(2 pi f r_k s + phi_k) / sum a_k with these ratios r_k and weights a_k.
 _GUST_RATIOS = np.array([1.0, 1.93, 3.71])
 _GUST_WEIGHTS = np.array([1.0, 0.6, 0.35])
@@ -1136,7 +1138,7 @@ class Cloth(Scene):
         if thickness >= spacing:
             raise ConfigError(f"thickness must be below the shortest rest length, the spacing {spacing:g} m "
                               f"(got {thickness:g})")
-        substeps = _DEFAULT_SUBSTEPS[model] if substeps is None else substeps
+        substeps = DEFAULT_SUBSTEPS if substeps is None else substeps
         for name, flag in (("ground", ground), ("self_collision", self_collision)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ConfigError(f"{name} must be True or False (got {flag!r})")
