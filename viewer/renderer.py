@@ -19,7 +19,7 @@ a steady scene re-creates nothing per frame.  Depth reads through Blinn-Phong sh
 hemisphere ambient term and a soft ground shadow (:mod:`viewer.shadow`, computed on the CPU so
 no primitive is drawn twice: on llvmpipe the frame cost is the primitive count).
 
-Frame = 1 ground call + 1 call per batch (+ 1 per HUD text panel); :attr:`Renderer.draw_calls`
+Frame = 1 call per batch + 1 ground call (+ 1 per HUD text panel); :attr:`Renderer.draw_calls`
 counts them.
 """
 
@@ -256,7 +256,6 @@ class Renderer:
         ground["light"] = tuple(float(a + 0.8 * LIGHT_DIRECTION[1]) for a in SKY_AMBIENT)
         self.shadow_texture.use(0)
         ground["shadow_texture"] = 0
-        self._render(self.ground_vao, moderngl.TRIANGLE_STRIP)
         for gpu, n, sprites in spheres:
             if sprites:
                 self._render(gpu["gl"]["points"], moderngl.POINTS, n)
@@ -274,6 +273,8 @@ class Renderer:
             mesh_program["double_sided"] = int(batch.double_sided)
             mesh_program["color"] = tuple(float(c) for c in (MESH_COLOR if batch.color is None else batch.color))
             self._render(gpu["gl"]["vao"], moderngl.TRIANGLES)
+        # The ground last: where objects cover it, its fragments fail the depth test early.
+        self._render(self.ground_vao, moderngl.TRIANGLE_STRIP)
 
     def draw_overlay(self, texture: moderngl.Texture, rectangle: tuple[float, float, float, float]) -> None:
         """Blend ``texture`` over the frame in ``rectangle`` (x0, y0, x1, y1 in NDC)."""

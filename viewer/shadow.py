@@ -41,11 +41,13 @@ class GroundShadow:
     def __init__(self, light_direction: np.ndarray) -> None:
         self.light = np.asarray(light_direction, dtype=np.float64)
         self.grid = np.zeros((RESOLUTION, RESOLUTION), dtype=np.float32)
+        self._mesh_areas: dict[tuple, float] = {}  # per mesh topology, m^2
         self.place(0.0, -5.0, -5.0, 10.0)
 
     def place(self, ground_y: float, x0: float, z0: float, size: float) -> None:
-        """Where the ground square lies (m)."""
+        """Where the ground square lies (m); called for every new scene."""
         self.ground_y, self.origin, self.size = ground_y, np.array([x0, z0]), size
+        self._mesh_areas = {}
         self.cell_area = (size / RESOLUTION) ** 2
 
     def _add(self, coverage: np.ndarray, points: np.ndarray, area: np.ndarray | float, radius: float) -> None:
@@ -91,10 +93,14 @@ class GroundShadow:
                 points = (p0[:, None, :] + t[None, :, None] * (p1 - p0)[:, None, :]).reshape(-1, 3)
                 lengths = np.linalg.norm(p1 - p0, axis=1) + 2.0 * radii
                 self._add(coverage, points, np.repeat(2.0 * radii * lengths / samples, samples), radius)
-        for batch in drawlist.meshes:
+        for index, batch in enumerate(drawlist.meshes):
             if len(batch.vertices):
-                area = _triangle_area(np.asarray(batch.vertices, np.float64), np.asarray(batch.triangles))
-                self._add(coverage, batch.vertices, area / len(batch.vertices), 0.0)
+                # A mesh's area is taken once per topology (cloth does not stretch).
+                key = (index, batch.triangles.shape, len(batch.vertices))
+                if key not in self._mesh_areas:
+                    self._mesh_areas[key] = _triangle_area(np.asarray(batch.vertices, np.float64),
+                                                           np.asarray(batch.triangles))
+                self._add(coverage, batch.vertices, self._mesh_areas[key] / len(batch.vertices), 0.0)
         grid = coverage.reshape(RESOLUTION, RESOLUTION)
         grid = 0.25 * (np.roll(grid, 1, 0) + 2.0 * grid + np.roll(grid, -1, 0))
         grid = 0.25 * (np.roll(grid, 1, 1) + 2.0 * grid + np.roll(grid, -1, 1))
