@@ -69,3 +69,47 @@ def test_cradle_out_of_range_parameters_raise(name, value):
 def test_cradle_non_numbers_raise(name, value):
     with pytest.raises(ConfigError, match=name):
         NewtonsCradle(**{name: value})
+
+
+@st.composite
+def cloth_params(draw):
+    spacing = draw(st.floats(0.05, 0.4))
+    ny = draw(st.integers(1, 8))
+    return {"nx": draw(st.integers(2, 8)), "ny": ny, "spacing": spacing,
+            "areal_density": draw(st.floats(0.01, 5.0)),
+            "substeps": draw(st.integers(1, 40)),
+            "compliance": draw(st.floats(0.0, 1e-2) | st.lists(st.floats(0.0, 1e-1), min_size=3, max_size=3)),
+            "wind": draw(st.lists(st.floats(-20.0, 20.0), min_size=3, max_size=3)),
+            "gust_strength": draw(st.floats(0.0, 2.0)), "gust_frequency": draw(st.floats(0.0, 5.0)),
+            "pinned": draw(st.sampled_from(["pole", None])),
+            "pole_height": (ny - 1) * spacing + draw(st.floats(0.5, 3.0)),
+            "friction": draw(st.floats(0.0, 2.0)), "self_collision": draw(st.booleans()),
+            "thickness": spacing * draw(st.floats(0.3, 0.95)),
+            "seed": draw(st.integers(0, 2**31))}
+
+
+@FUZZ
+@given(cloth_params())
+def test_cloth_in_range_parameters_step(params):
+    from physim.scenes import Cloth
+
+    cloth = Cloth(**params)
+    steps_cleanly(cloth)
+    assert np.all(cloth.positions[:, 1] >= -1e-9)  # never below the ground
+
+
+CLOTH_BAD = [("nx", 1), ("nx", 1025), ("ny", 0), ("spacing", 0.0), ("spacing", -0.2), ("areal_density", 0.0),
+             ("model", "mass-spring"), ("integrator", "leapfrog"), ("substeps", 0), ("compliance", -1e-4),
+             ("compliance", [0.0, 1e-4]), ("stiffness", -1.0), ("damping", -1.0), ("wind", [1.0, 2.0]),
+             ("wind", [math.nan, 0.0, 0.0]), ("gust_strength", 3.0), ("pinned", "left"), ("pole_radius", 0.0),
+             ("pole_height", 1.0), ("friction", -0.5), ("thickness", 0.2), ("thickness", -0.1),
+             ("self_friction", 1.5), ("colliders", [{"kind": "teapot"}]), ("gravity", [0.0, math.inf, 0.0]),
+             ("seed", -1)]
+
+
+@pytest.mark.parametrize("name, value", CLOTH_BAD)
+def test_cloth_out_of_range_parameters_raise(name, value):
+    from physim.scenes import Cloth
+
+    with pytest.raises(ConfigError, match=name):
+        Cloth(**{name: value})
