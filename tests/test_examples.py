@@ -28,3 +28,16 @@ def test_cradle_energy(tmp_path):
     assert abs(rows[-1, -1] - rows[0, -1]) < 1e-3 * rows[0, -1]
     assert (tmp_path / "cradle.png").stat().st_size > 1000
     assert "relative change" in stdout
+
+
+def test_cloth_flag_obj(tmp_path):
+    out = tmp_path / "flag.obj"
+    stdout = run_example("cloth_flag_obj.py", "--seconds", "2", "--nx", "12", "--ny", "8", "--out", str(out),
+                         cwd=tmp_path)
+    lines = out.read_text().splitlines()
+    vertices = np.array([[float(t) for t in line.split()[1:]] for line in lines if line.startswith("v ")])
+    faces = [line for line in lines if line.startswith("f ")]
+    assert vertices.shape == (96, 3) and len(faces) == 2 * 11 * 7
+    assert np.all(vertices[:, 1] >= 0.0)  # above the ground
+    strains = [float(line.split("max strain")[1].split()[0]) for line in stdout.splitlines() if "max strain" in line]
+    assert len(strains) == 2 and max(strains) < 0.01  # the flag does not stretch
