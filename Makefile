@@ -32,10 +32,10 @@ test: $(VENV)/.installed-test,viewer,bench system-deps
 	@$(PY) -m pytest -q; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests"; exit 1; fi; exit $$rc
 
-bench: $(VENV)/.installed-test,viewer,bench system-deps
+bench: $(VENV)/.installed-test,viewer,bench,peers system-deps
 	$(PY) -m bench.run
 
-bench-quick: $(VENV)/.installed-test,viewer,bench system-deps
+bench-quick: $(VENV)/.installed-test,viewer,bench,peers system-deps
 	$(PY) -m bench.run --quick
 
 clean:

@@ -10,7 +10,8 @@ Conventions the benchmarks in bench/ follow (read from each entry of the JSON):
 * any other ``extra_info`` keys (bandwidths, compile seconds ...) are listed under the table.
 
 Usage: ``python -m bench.report RESULTS_DIR [--out docs/benchmarks.md]``, where RESULTS_DIR holds
-``threads1.json`` and ``threads2.json`` (``make bench`` writes both, then calls this).
+``threads1.json`` and ``threads2.json`` (``make bench`` writes both, then calls this; runs of a
+part of the suite, ``python -m bench.run -k X --part NAME``, add ``threads<N>-NAME.json``).
 """
 
 from __future__ import annotations
@@ -23,11 +24,19 @@ from pathlib import Path
 ROLE_PHYSIM = "physim"
 
 
-def load_run(path: Path) -> dict:
-    """The parsed JSON of one pytest-benchmark run, or an empty run if the file is missing."""
-    if not path.exists():
-        return {"benchmarks": [], "machine_info": {}, "datetime": ""}
-    return json.loads(path.read_text())
+def load_run(results: Path, threads: int) -> dict:
+    """The runs at ``threads`` threads in ``results`` (``threads<N>.json`` and any
+    ``threads<N>-<part>.json`` from partial runs, later files winning), merged into one."""
+    merged = {"benchmarks": [], "machine_info": {}, "datetime": ""}
+    by_key = {}
+    for path in sorted(results.glob(f"threads{threads}.json")) + sorted(results.glob(f"threads{threads}-*.json")):
+        run = json.loads(path.read_text())
+        merged["machine_info"] = run.get("machine_info") or merged["machine_info"]
+        merged["datetime"] = max(merged["datetime"], run.get("datetime", ""))
+        for entry in run["benchmarks"]:
+            by_key[row_key(entry)] = entry
+    merged["benchmarks"] = list(by_key.values())
+    return merged
 
 
 def row_key(entry: dict) -> tuple[str, str]:
@@ -125,8 +134,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/benchmarks.md"))
     parser.add_argument("--command", default="make bench")
     args = parser.parse_args(argv)
-    text = build_report(load_run(args.results / "threads1.json"), load_run(args.results / "threads2.json"),
-                        args.results.name, args.command)
+    text = build_report(load_run(args.results, 1), load_run(args.results, 2), args.results.name, args.command)
     args.out.write_text(text + "\n")
     print(f"wrote {args.out}")
 

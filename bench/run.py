@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, nargs="+", default=[2, 1], help="thread counts to run")
     parser.add_argument("-k", default=None, help="only benchmarks matching this pytest -k expression")
     parser.add_argument("--no-charts", action="store_true", help="skip the chart scripts")
+    parser.add_argument("--part", default=None, help="name of a partial run (JSON threads<N>-PART.json)")
     args = parser.parse_args(argv)
 
     results = ROOT / "bench" / "results" / machine_name()
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     failures = []
     for threads in args.threads:
         command = [sys.executable, "-m", "pytest", "bench/", "--benchmark-only", "-p", "no:cacheprovider",
-                   "-o", "addopts=", "-q", "-s", f"--benchmark-json={results / f'threads{threads}.json'}"]
+                   "-o", "addopts=", "-q", "-s", f"--benchmark-json={results / (f'threads{threads}' + (f'-{args.part}' if args.part else '') + '.json')}"]
         if args.k:
             command += ["-k", args.k]
         if run(command, {**env, "NUMBA_NUM_THREADS": str(threads)}) != 0:
