@@ -22,6 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from physim import SimulationDiverged  # noqa: E402
 from physim.scenes.granular import Granular  # noqa: E402
 
 FRAME = 1.0 / 60.0
@@ -39,7 +40,7 @@ def step_ms(scene: Granular, steps: int) -> float:
 
 
 def scaling(quick: bool) -> None:
-    sizes = [1000, 2000, 4000, 8000] if quick else [1000, 2000, 4000, 8000, 16_000, 32_768, 65_536, 131_072]
+    sizes = [1000, 2000, 4000] if quick else [1000, 2000, 4000, 8000, 16_000, 32_768, 65_536, 131_072]
     figure, axes = plt.subplots(figsize=(6.4, 4.4))
     for model, steps in (("pbd", 5 if quick else 10), ("dem", 2 if quick else 3)):
         times = []
@@ -65,7 +66,10 @@ def pour_penetration(options: dict, seconds: float) -> tuple[float, float]:
     deepest, spent = 0.0, 0.0
     for _ in range(int(seconds / FRAME)):
         start = time.perf_counter()
-        scene.step(FRAME)
+        try:
+            scene.step(FRAME)
+        except SimulationDiverged:
+            return float("nan"), float("nan")
         spent += time.perf_counter() - start
         deepest = max(deepest, max(scene.penetrations().values()))
     return spent / int(seconds / FRAME) * 1e3, deepest
@@ -77,13 +81,16 @@ def energy_drift(options: dict, seconds: float) -> tuple[float, float]:
     initial = scene.energy()["total"]
     start = time.perf_counter()
     for _ in range(int(seconds / FRAME)):
-        scene.step(FRAME)
+        try:
+            scene.step(FRAME)
+        except SimulationDiverged:  # e.g. AB2 on undamped contacts: drawn as a gap in the curve
+            return float("nan"), float("nan")
     cost = (time.perf_counter() - start) / int(seconds / FRAME) * 1e3
     return cost, abs(scene.energy()["total"] - initial) / initial
 
 
 def accuracy(quick: bool) -> None:
-    seconds = 1.5 if quick else 4.0
+    seconds = 1.0 if quick else 4.0
     curves = {"pbd, iterations 2": [{"substeps": s, "iterations": 2} for s in ((2, 8) if quick else (2, 4, 8, 16))],
               "pbd, substeps 8": [{"substeps": 8, "iterations": i} for i in ((1, 4) if quick else (1, 2, 4, 8))]}
     for integrator in DEM_INTEGRATORS:
