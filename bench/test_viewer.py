@@ -41,7 +41,7 @@ QUICK_CASES = {
     "cradle": ("balls=100", {"n_balls": 100}),
     "cloth": ("48x48", {"nx": 48, "ny": 48, "spacing": 0.06}),
 }
-WARM_UP_STEPS = 30 if QUICK else 120
+WARM_UP_STEPS = 10 if QUICK else 30  # the 128x128 cloth takes about a second per step
 
 
 @pytest.fixture(scope="module")
