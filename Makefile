@@ -25,8 +25,8 @@ system-deps:
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(EGL_PACKAGES); \
 	else echo "Mesa EGL is missing: install $(EGL_PACKAGES) (as root)"; exit 1; fi
 
-demo: $(VENV)/.installed-test
-	$(PY) -m physim demo
+demo: $(VENV)/.installed-test,viewer,bench system-deps
+	$(PY) -m viewer --demo
 
 test: $(VENV)/.installed-test,viewer,bench system-deps
 	@$(PY) -m pytest -q; rc=$$?; \

@@ -186,6 +186,24 @@ def test_ctrl_drag_pulls_a_cloth_vertex_towards_the_cursor(ctx):
     assert run(pull=True) < 0.5 * run(pull=False)
 
 
+def test_granular_particles_fall_from_the_emitter_into_the_box(ctx):
+    view = Viewer(ctx, {"granular": {"n_particles": 400, "emitter_rate": 2000.0}}, log=lambda text: None)
+    view.load_scene("granular")
+    first, last = _frames(view, 61)
+    assert first.std() > 0.05
+    assert np.abs(last - first).mean() > 0.001  # particles have poured out
+    assert len(view.scene.positions) > 100
+    mask, projected = _where_drawn(view, "spheres")
+    rows, columns = np.nonzero(mask)
+    # The particles (and the emitter) show inside the box, which is framed in the middle.
+    assert mask.mean() > 0.002
+    assert 0.25 * SIZE[0] < columns.mean() < 0.75 * SIZE[0] and 0.2 * SIZE[1] < rows.mean() < 0.8 * SIZE[1]
+    inside = (projected[:, 0] >= 0) & (projected[:, 0] < SIZE[0]) & (projected[:, 1] >= 0) & (projected[:, 1] < SIZE[1])
+    assert inside.all()
+    hits = mask[projected[:, 1].astype(int), projected[:, 0].astype(int)]
+    assert hits.mean() > 0.8  # nearly every centre is drawn (a few hide behind the cylinders)
+
+
 def test_frame_is_not_blank_shows_the_balls_in_the_middle_and_moves(viewer):
     first, last = _frames(viewer, 61)
     assert first.std() > 0.05  # not one flat colour
