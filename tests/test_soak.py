@@ -31,3 +31,18 @@ def test_cradle_soak(seconds):
     np.testing.assert_allclose(rods, model.length, rtol=1e-12)  # rods never stretch
     gaps = np.diff(cradle.positions[:, 0])
     assert np.all(gaps >= 2 * cradle.model.radius * (1 - 1e-6))  # balls never pass into each other
+
+
+@pytest.mark.parametrize("seconds", DURATIONS)
+def test_granular_soak(seconds):
+    from physim.scenes import Granular
+
+    box = run(Granular(), seconds)  # the thesis's default: 2000 particles poured from the emitter
+    radius = box.model.radius
+    active = box.positions[: int(box.state.active[0])]
+    assert len(active) == 2000  # the emitter has delivered every particle
+    low, high = np.asarray(box.model.box_min), np.asarray(box.model.box_max)
+    assert np.all(active >= low + radius * 0.98) and np.all(active <= high - radius * 0.98)
+    assert max(box.penetrations().values()) <= 0.02 * radius
+    # poured and settled: the pile is at rest, far from the energy it entered with
+    assert box.energy()["kinetic"] / len(active) < 1e-3
