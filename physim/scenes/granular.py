@@ -84,7 +84,7 @@ OBSTACLE_WEIGHT = 8
 #: Post-stabilisation of PBD: at the end of a step, position-only passes (at most
 #: MAX_STABILIZATION) until no particle overlap exceeds STABILIZATION_TOLERANCE r.
 STABILIZATION_TOLERANCE = 0.01
-MAX_STABILIZATION = 4
+MAX_STABILIZATION = 16
 #: Below this many active particles a step runs on one thread: a parallel launch costs more
 #: than the work.  Results do not depend on the thread count either way.
 PARALLEL_THRESHOLD = 1000
