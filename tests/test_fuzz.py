@@ -113,3 +113,38 @@ def test_cloth_out_of_range_parameters_raise(name, value):
 
     with pytest.raises(ConfigError, match=name):
         Cloth(**{name: value})
+
+
+@st.composite
+def granular_params(draw):
+    return {"n_particles": draw(st.integers(1, 300)), "radius": draw(st.floats(0.03, 0.1)),
+            "density": draw(st.floats(100.0, 10_000.0)), "emitter_rate": draw(st.floats(0.0, 600.0)),
+            "emitter_speed": draw(st.floats(0.0, 5.0)), "restitution": draw(st.floats(0.0, 1.0)),
+            "friction": draw(st.floats(0.0, 2.0)), "substeps": draw(st.integers(1, 12)),
+            "iterations": draw(st.integers(1, 4)), "prefill": draw(st.booleans()),
+            "seed": draw(st.integers(0, 2**31))}
+
+
+@FUZZ
+@given(granular_params())
+def test_granular_in_range_parameters_step(params):
+    from physim.scenes import Granular
+
+    box = Granular(**params)
+    steps_cleanly(box)
+    active = box.positions[: int(box.state.active[0])]
+    assert np.all(active >= box.model.box_min) and np.all(active <= box.model.box_max)  # contained
+
+
+GRANULAR_BAD = [("n_particles", 0), ("n_particles", 1.5), ("radius", 0.0), ("radius", 0.6), ("density", -1.0),
+                ("emitter_rate", -1.0), ("emitter_speed", 101.0), ("restitution", 1.1), ("friction", -0.1),
+                ("model", "sph"), ("integrator", "leapfrog"), ("substeps", 0), ("iterations", 0),
+                ("stiffness", 0.0), ("gravity", [0.0, math.nan, 0.0]), ("prefill", "yes"), ("seed", -1)]
+
+
+@pytest.mark.parametrize("name, value", GRANULAR_BAD)
+def test_granular_out_of_range_parameters_raise(name, value):
+    from physim.scenes import Granular
+
+    with pytest.raises(ConfigError, match=name):
+        Granular(**{name: value})
