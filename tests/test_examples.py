@@ -41,3 +41,15 @@ def test_cloth_flag_obj(tmp_path):
     assert np.all(vertices[:, 1] >= 0.0)  # above the ground
     strains = [float(line.split("max strain")[1].split()[0]) for line in stdout.splitlines() if "max strain" in line]
     assert len(strains) == 2 and max(strains) < 0.01  # the flag does not stretch
+
+
+def test_granular_pile(tmp_path):
+    out = tmp_path / "pile.csv"
+    stdout = run_example("granular_pile.py", "--particles", "300", "--seconds", "4", "--out", str(out), cwd=tmp_path)
+    heights = np.loadtxt(out, delimiter=",")
+    assert heights.shape == (20, 20)
+    radius = 0.05
+    assert 0.0 <= heights.min() and heights.max() <= 4.0  # inside the 4 m box
+    assert np.count_nonzero(heights) >= 10  # the particles landed and spread over several columns
+    assert "300 particles in the box" in stdout
+    assert heights.max() >= 2 * radius * 0.98  # at least one particle resting on the floor or a pile
