@@ -91,3 +91,15 @@ def test_obj_export_round_trips_the_mesh(tmp_path):
     faces = [line.split()[1:] for line in lines if line.startswith("f ")]
     np.testing.assert_array_equal(read_vertices, vertices)
     assert [[int(corner.split("//")[0]) - 1 for corner in face] for face in faces] == triangles.tolist()
+
+
+def test_cloth_run_exports_one_obj_per_step(tmp_path):
+    frames = tmp_path / "frames"
+    result = physim_cli("run", "cloth", "--param", "nx=6", "--param", "ny=4", "--seconds", "0.05",
+                        "--out", str(tmp_path / "cloth.npz"), "--export-obj", str(frames))
+    assert result.returncode == 0, result.stderr
+    files = sorted(frames.glob("frame_*.obj"))
+    assert [f.name for f in files] == ["frame_000001.obj", "frame_000002.obj", "frame_000003.obj"]
+    first, last = ([line for line in f.read_text().splitlines() if line.startswith("v ")] for f in (files[0], files[-1]))
+    assert len(first) == len(last) == 24  # one vertex per cloth particle
+    assert first != last  # the cloth moved between the frames
