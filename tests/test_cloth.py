@@ -104,8 +104,8 @@ def soak(seconds):
     assert np.median(strains[-tenth:]) < 0.01
 
 
-def test_flapping_soak_short():
-    soak(30.0)
+def test_flapping_soak_one_minute():  # the CI-sized soak (issue: 60 s in CI, 10 min marked slow)
+    soak(60.0)
 
 
 @pytest.mark.slow
