@@ -78,7 +78,8 @@ def cloth_params(draw):
     return {"nx": draw(st.integers(2, 8)), "ny": ny, "spacing": spacing,
             "areal_density": draw(st.floats(0.01, 5.0)),
             "substeps": draw(st.integers(1, 40)),
-            "compliance": draw(st.floats(0.0, 1e-2) | st.lists(st.floats(0.0, 1e-1), min_size=3, max_size=3)),
+            "compliance": draw(st.just(0.0) | st.floats(1e-12, 1e-2)
+                               | st.lists(st.just(0.0) | st.floats(1e-12, 1e-1), min_size=3, max_size=3)),
             "wind": draw(st.lists(st.floats(-20.0, 20.0), min_size=3, max_size=3)),
             "gust_strength": draw(st.floats(0.0, 2.0)), "gust_frequency": draw(st.floats(0.0, 5.0)),
             "pinned": draw(st.sampled_from(["pole", None])),
@@ -100,6 +101,7 @@ def test_cloth_in_range_parameters_step(params):
 
 CLOTH_BAD = [("nx", 1), ("nx", 1025), ("ny", 0), ("spacing", 0.0), ("spacing", -0.2), ("areal_density", 0.0),
              ("model", "mass-spring"), ("integrator", "leapfrog"), ("substeps", 0), ("compliance", -1e-4),
+             ("compliance", 5e-324),
              ("compliance", [0.0, 1e-4]), ("stiffness", -1.0), ("damping", -1.0), ("wind", [1.0, 2.0]),
              ("wind", [math.nan, 0.0, 0.0]), ("gust_strength", 3.0), ("pinned", "left"), ("pole_radius", 0.0),
              ("pole_height", 1.0), ("friction", -0.5), ("thickness", 0.2), ("thickness", -0.1),

@@ -1004,6 +1004,21 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
 # Parameters
 # ----------------------------------------------------------------------------------------------
 
+#: Smallest positive compliance (m/N) accepted; below it the stored elastic energy 1/2 C^2 / alpha
+#: overflows for rounding-sized C.  0 stays allowed (an inextensible constraint).
+MIN_COMPLIANCE = 1e-12
+
+
+def _compliance(value: object) -> list[float]:
+    """Compliances [stretch, shear, bend] in m/N: each 0 or at least MIN_COMPLIANCE."""
+    compliance = _per_kind("compliance", value)
+    for kind, alpha in zip(KINDS, compliance):
+        if 0.0 < alpha < MIN_COMPLIANCE:
+            raise ConfigError(f"compliance ({kind}) must be 0 (inextensible) or >= {MIN_COMPLIANCE:g} m/N "
+                              f"(got {alpha:g})")
+    return compliance
+
+
 def _per_kind(name: str, value: object, *, low: float = 0.0) -> list[float]:
     """A number or [stretch, shear, bend] as a list of three floats >= low."""
     if isinstance(value, (list, tuple, np.ndarray)):
@@ -1152,7 +1167,7 @@ class Cloth(Scene):
             "model": model,
             "integrator": _validate.choice("integrator", integrator, integrators.METHODS),
             "substeps": _validate.integer("substeps", substeps, low=1, high=10_000),
-            "compliance": _per_kind("compliance", compliance),
+            "compliance": _compliance(compliance),
             "stiffness": _per_kind("stiffness", stiffness),
             "damping": _per_kind("damping", damping),
             "linear_damping": _validate.number("linear_damping", linear_damping, low=0.0, high=1e3),
