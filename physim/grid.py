@@ -130,7 +130,7 @@ def _check_memory(name: str, entries: int, detail: str) -> None:
 
 
 @contextlib.contextmanager
-def _threads_for(n: int, threshold: int = PARALLEL_THRESHOLD):
+def threads_for(n: int, threshold: int = PARALLEL_THRESHOLD):
     """Run the enclosed kernels on one thread when ``n < threshold`` (default PARALLEL_THRESHOLD)."""
     if n >= threshold:
         yield
@@ -422,6 +422,18 @@ class UniformGrid:
                 size = _power_of_two_at_least(max(2 * n, 1))
                 self._set_table(size, "positions", f"a hash table of {size} buckets for {n} particles")
 
+    def set_cell_size(self, cell_size: float) -> None:
+        """Change the cell edge (m) of a hashed grid; takes effect at the next :meth:`build`.
+
+        For neighbour searches whose radius changes from step to step (the cloth's, which grows
+        with the particle speeds).  A dense grid's ``dims`` follow from its cell size, so it
+        cannot change.
+        """
+        if self.dense:
+            raise ConfigError("set_cell_size applies to hashed grids only (a dense grid's dims depend on it)")
+        self.cell_size = _validate.positive("cell_size", cell_size)
+        self.inv_cell = 1.0 / self.cell_size
+
     def build(self, positions: np.ndarray) -> "UniformGrid":
         """Sort the particles by cell (no allocation when N is unchanged).
 
@@ -440,7 +452,7 @@ class UniformGrid:
             positions = _validate.points("positions", positions)
         positions = np.ascontiguousarray(positions)
         self._resize(positions.shape[0])
-        with _threads_for(positions.shape[0]):
+        with threads_for(positions.shape[0]):
             bad = _counting_sort(positions, self.origin, self.inv_cell, self.dense, self.dims, self.table_mask,
                                  MAX_CELL_COORDINATE, self.cell_of, self._keys, self.cell_start, self._chunk_start,
                                  self.sorted_ids, self.sorted_positions, self.sorted_keys)
@@ -715,7 +727,7 @@ def fitted_grid(positions, cell_size: float) -> UniformGrid:
     positions = _checked_positions(positions)
     cell_size = _validate.positive("cell_size", cell_size)
     chunk_bounds = np.empty((16, 6))
-    with _threads_for(positions.shape[0]):
+    with threads_for(positions.shape[0]):
         if positions.shape[0] == 0 or _bounds(positions, chunk_bounds):
             _validate.points("positions", positions)  # raises, naming the first bad row
             chunk_bounds[:] = 0.0
@@ -755,7 +767,7 @@ def grid_pairs(grid: UniformGrid, radius: float) -> np.ndarray:
     buffer = np.empty(n * PAIR_BUFFER, dtype=np.int64)
     scan = (grid.sorted_positions, radius * radius, grid.origin, grid.inv_cell, grid.dense, grid.dims,
             grid.table_mask, grid.cell_start, grid.sorted_ids, grid.sorted_keys, counts, buffer)
-    with _threads_for(n):
+    with threads_for(n):
         if n:
             (_scan_pairs_dense if grid.dense else _scan_pairs_hashed)(*scan)
         offsets = np.empty(n, dtype=np.int64)
@@ -820,6 +832,6 @@ def query(positions, point, radius: float) -> np.ndarray:
     point = _validate.vector("point", point)
     radius = _validate.positive("radius", radius)
     inside = np.empty(positions.shape[0], dtype=np.bool_)
-    with _threads_for(positions.shape[0]):
+    with threads_for(positions.shape[0]):
         _within(positions.astype(np.float64, copy=False), point[0], point[1], point[2], radius * radius, inside)
     return np.flatnonzero(inside).astype(np.int64)

@@ -960,8 +960,7 @@ def _neighbour_lists(model: ClothModel, state: ClothState, dt: float, chunks: in
         speed_bound = min(speed_bound, SPEED_LIMIT_FRACTION * model.thickness * model.substeps / dt)
     radius = model.thickness + 2.0 * speed_bound * dt
     grid = model.grid
-    grid.cell_size = radius * (1.0 + 1e-3)
-    grid.inv_cell = 1.0 / grid.cell_size
+    grid.set_cell_size(radius * (1.0 + 1e-3))
     grid.build(state.positions)
     find_neighbours(state.positions, radius, *grid.arrays, model.neighbours, model.neighbour_counts, chunks)
 

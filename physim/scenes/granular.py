@@ -49,7 +49,7 @@ from .. import _validate
 from ..collide import contact_sphere_capsule, contact_sphere_in_aabb, contact_sphere_sphere
 from ..draw import Boxes, Capsules, DrawList, Spheres
 from ..errors import ConfigError
-from ..grid import (CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, _threads_for, dense_cell,
+from ..grid import (CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, threads_for, dense_cell,
                     dense_neighbour_range)
 from ..integrators import METHODS, coefficients
 from .base import Scene
@@ -959,7 +959,7 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
         return
     half_skin = 0.5 * model.skin
     done = 0
-    with _threads_for(n, PARALLEL_THRESHOLD):  # small scenes: one thread, see PARALLEL_THRESHOLD
+    with threads_for(n, PARALLEL_THRESHOLD):  # small scenes: one thread, see PARALLEL_THRESHOLD
         while done < model.substeps:
             fresh = False
             if state.neighbours_valid[0] == 0:
