@@ -78,8 +78,8 @@ GAP = 0.1
 #: particles entered with is diverged: both contact models only dissipate (up to PBD's
 #: overlap resolution and DEM's integration error), runaway growth crosses it within steps.
 ENERGY_BOUND = 2.0
-#: Weight of an obstacle contact in the Jacobi shares (``_share``): a particle pressed against
-#: a wall counts as eight particle contacts, so a particle landing on it takes ~9/10 of the overlap.
+#: Mass scaling of the Jacobi shares (``_count_contacts``): an obstacle contact weighs as much
+#: as eight particle contacts, so a particle landing on a wall takes ~9/10 of the overlap.
 OBSTACLE_WEIGHT = 8
 #: Post-stabilisation of PBD: at the end of a step, position-only passes (at most
 #: MAX_STABILIZATION) until no particle overlap exceeds STABILIZATION_TOLERANCE r.
@@ -226,14 +226,16 @@ class Workspace:
         Normal correction of each candidate contact in the current substep (m).
     obstacle_lambda : (N, 4) float64
         The same for the container, the two cylinders and the emitter.
-    previous, pre_velocities, deltas : (N, 3) float64
-        x and v at the start of the substep (after gravity), Jacobi corrections.
-    contacts, next_contacts : (N,) int64
-        Particle contacts per particle in the last and the current Jacobi pass.
-    supports : (N,) int64
-        Obstacle contacts per particle in the current substep.
+    previous, pre_velocities : (N, 3) float64
+        x and v at the start of the substep (after gravity).
+    positions_next, velocities_next : (N, 3) float64
+        The other buffers of the Jacobi passes.
+    mobility : (N,) float64
+        Relative inverse mass of each particle in the current substep (``_count_contacts``).
     depths : (N,) float64
         Deepest particle overlap of each particle in the last Jacobi pass (m).
+    members : (N,) int64
+        The particles taking part in the post-stabilisation.
     built : bool
         The list matches ``state.reference_positions``.
     """
@@ -253,10 +255,10 @@ class Workspace:
         self.obstacle_lambda = np.zeros((n, N_OBSTACLES), dtype=np.float64)
         self.previous = np.zeros((n, 3), dtype=np.float64)
         self.pre_velocities = np.zeros((n, 3), dtype=np.float64)
-        self.deltas = np.zeros((n, 3), dtype=np.float64)
-        self.contacts = np.zeros(n, dtype=np.int64)
-        self.next_contacts = np.zeros(n, dtype=np.int64)
-        self.supports = np.zeros(n, dtype=np.int64)
+        self.positions_next = np.zeros((n, 3), dtype=np.float64)
+        self.velocities_next = np.zeros((n, 3), dtype=np.float64)
+        self.mobility = np.zeros(n, dtype=np.float64)
+        self.members = np.zeros(n, dtype=np.int64)
         self.depths = np.zeros(n, dtype=np.float64)
         self.built = False
 
@@ -332,25 +334,32 @@ def _emit(positions, velocities, active, debt, rate, dt, radius, mass, center, e
 # ----------------------------------------------------------------------------------------------
 
 @numba.njit(parallel=True, cache=True)
-def _scan_neighbours(positions, n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, neighbours,
+def _scan_neighbours(n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours,
                      counts):
     """Write the candidates j != i closer than sqrt(cutoff2) into row i of ``neighbours`` (N, K)
-    (in grid order, at most K) and their number into ``counts`` (which may exceed K)."""
+    (in grid order, at most K) and their number into ``counts`` (which may exceed K), for the
+    particles i < n.
+
+    The loop runs over the particles in cell order and reads the grid's cell-sorted copy of
+    the positions, so the candidates of consecutive particles lie in the same cache lines.
+    """
     capacity = neighbours.shape[1]
-    for i in prange(n):
-        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+    for slot_i in prange(sorted_ids.shape[0]):
+        i = sorted_ids[slot_i]
+        if i >= n:
+            continue
+        x, y, z = sorted_positions[slot_i, 0], sorted_positions[slot_i, 1], sorted_positions[slot_i, 2]
         cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
         found = 0
         for row in range(DENSE_NEIGHBOUR_ROWS):
             first, last = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
             for slot in range(first, last):
-                j = sorted_ids[slot]
-                dx = positions[j, 0] - x
-                dy = positions[j, 1] - y
-                dz = positions[j, 2] - z
-                if j != i and dx * dx + dy * dy + dz * dz < cutoff2:
+                dx = sorted_positions[slot, 0] - x
+                dy = sorted_positions[slot, 1] - y
+                dz = sorted_positions[slot, 2] - z
+                if slot != slot_i and dx * dx + dy * dy + dz * dz < cutoff2:
                     if found < capacity:
-                        neighbours[i, found] = j
+                        neighbours[i, found] = sorted_ids[slot]
                     found += 1
         counts[i] = found
 
@@ -372,11 +381,13 @@ def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: W
     n = int(state.active[0])
     grid = workspace.grid.build(positions)
     cutoff2 = (2.0 * model.radius + model.skin) ** 2
-    _scan_neighbours(positions, n, cutoff2, *grid.arrays, workspace.neighbours, workspace.neighbour_counts)
+    _scan_neighbours(n, cutoff2, *grid.arrays, grid.sorted_positions, workspace.neighbours,
+                     workspace.neighbour_counts)
     most = int(workspace.neighbour_counts[:n].max()) if n else 0
     if most > workspace.neighbours.shape[1]:  # rare growth: a denser pile than ever before
         workspace.resize(most)
-        _scan_neighbours(positions, n, cutoff2, *grid.arrays, workspace.neighbours, workspace.neighbour_counts)
+        _scan_neighbours(n, cutoff2, *grid.arrays, grid.sorted_positions, workspace.neighbours,
+                         workspace.neighbour_counts)
     if positions is not state.reference_positions:
         np.copyto(state.reference_positions, positions)
     state.neighbours_valid[0] = 1
@@ -398,10 +409,10 @@ def _near_obstacle(k, x, y, z, radius, box_min, box_max, capsules, emitter_cente
         reach = emitter_radius + radius
         return dx * dx + dy * dy + dz * dz < reach * reach
     c = k - 1
-    reach = capsules[c, 6] + radius  # the capsule's bounding box grown by the particle radius
-    return (min(capsules[c, 0], capsules[c, 3]) - reach < x < max(capsules[c, 0], capsules[c, 3]) + reach
-            and min(capsules[c, 1], capsules[c, 4]) - reach < y < max(capsules[c, 1], capsules[c, 4]) + reach
-            and min(capsules[c, 2], capsules[c, 5]) - reach < z < max(capsules[c, 2], capsules[c, 5]) + reach)
+    reach = capsules[7 * c + 6] + radius  # the capsule's bounding box grown by the particle radius
+    return (min(capsules[7 * c + 0], capsules[7 * c + 3]) - reach < x < max(capsules[7 * c + 0], capsules[7 * c + 3]) + reach
+            and min(capsules[7 * c + 1], capsules[7 * c + 4]) - reach < y < max(capsules[7 * c + 1], capsules[7 * c + 4]) + reach
+            and min(capsules[7 * c + 2], capsules[7 * c + 5]) - reach < z < max(capsules[7 * c + 2], capsules[7 * c + 5]) + reach)
 
 
 @numba.njit(cache=True, inline="always")
@@ -418,8 +429,8 @@ def _obstacle_contact(k, x, y, z, radius, box_min, box_max, capsules, emitter_ce
     else:
         c = k - 1
         hit, normal, depth, _ = contact_sphere_capsule(
-            center, radius, (capsules[c, 0], capsules[c, 1], capsules[c, 2]),
-            (capsules[c, 3], capsules[c, 4], capsules[c, 5]), capsules[c, 6])
+            center, radius, (capsules[7 * c + 0], capsules[7 * c + 1], capsules[7 * c + 2]),
+            (capsules[7 * c + 3], capsules[7 * c + 4], capsules[7 * c + 5]), capsules[7 * c + 6])
     return hit, normal, depth
 
 
@@ -436,19 +447,24 @@ def _obstacle_depths(x, n, radius, box_min, box_max, capsules, emitter_center, e
 # ----------------------------------------------------------------------------------------------
 # PBD kernels (Mueller et al. 2020 "Detailed rigid body simulation with XPBD": substeps, one
 # contact projection with static friction, then a velocity pass for dynamic friction and
-# restitution; Jacobi averaging after Macklin et al. 2014 "Unified particle physics")
+# restitution; Jacobi averaging and mass scaling after Macklin et al. 2014 "Unified particle
+# physics").  Every kernel reads one buffer and writes another (or only its own rows), so each
+# particle's arithmetic is the same for any thread count and any split of the loop.
 # ----------------------------------------------------------------------------------------------
 
 @numba.njit(parallel=True, cache=True)
-def _predict(x, v, previous, pre_velocities, n, neighbour_counts, pair_lambda, obstacle_lambda, gravity, h):
-    """v += h g; remember x and v; x += h v (symplectic Euler prediction); clear the lambdas."""
+def _predict(x, v, velocity_source, previous, pre_velocities, n, neighbour_counts, pair_lambda, obstacle_lambda,
+             gravity, h):
+    """v = v_source + h g; remember x and v; x += h v (symplectic Euler prediction); clear the
+    lambdas."""
     capacity = pair_lambda.shape[1]
     for i in prange(n):
         for k in range(3):
-            v[i, k] += h * gravity[k]
-            pre_velocities[i, k] = v[i, k]
+            velocity = velocity_source[i, k] + h * gravity[k]
+            v[i, k] = velocity
+            pre_velocities[i, k] = velocity
             previous[i, k] = x[i, k]
-            x[i, k] += h * v[i, k]
+            x[i, k] += h * velocity
         for slot in range(min(neighbour_counts[i], capacity)):
             pair_lambda[i, slot] = 0.0
         for k in range(N_OBSTACLES):
@@ -456,61 +472,66 @@ def _predict(x, v, previous, pre_velocities, n, neighbour_counts, pair_lambda, o
 
 
 @numba.njit(parallel=True, cache=True)
-def _count_contacts(x, n, neighbours, neighbour_counts, radius, box_min, box_max, capsules, emitter_center,
-                    emitter_radius, contacts, supports):
-    """Particle contacts (overlapping candidates) and obstacle contacts of every particle."""
+def _count_contacts(x, n, neighbours, neighbour_counts, mobility, radius, box_min, box_max, capsules,
+                    emitter_center, emitter_radius):
+    """The mobility (relative inverse mass) of every particle at the predicted positions:
+    1 / (max(c, 1) + OBSTACLE_WEIGHT s) for c particle and s obstacle contacts.
+
+    Mass scaling for stacking (after Macklin et al. 2014, section 5.2): in a pair correction a
+    particle held by many others or pressed against an obstacle acts heavier and moves less
+    than a free one hitting it, like shock propagation, so one pass removes most of an impact's
+    overlap and the weight of a pile reaches the floor within a few passes.
+    """
     diameter2 = 4.0 * radius * radius
     for i in prange(n):
-        found = 0
+        contacts = 0
         for slot in range(neighbour_counts[i]):
             j = neighbours[i, slot]
             rx, ry, rz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
             if rx * rx + ry * ry + rz * rz < diameter2:
-                found += 1
-        contacts[i] = found
-        touching = 0
+                contacts += 1
+        supports = 0
         for k in range(N_OBSTACLES):
             if _near_obstacle(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
                               emitter_center, emitter_radius):
                 hit, _, _ = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
                                               capsules, emitter_center, emitter_radius)
-                touching += hit
-        supports[i] = touching
-
-
-@numba.njit(cache=True, inline="always")
-def _share(contacts, supports, i, j):
-    """Part of a pair correction particle i takes: w_j / (w_i + w_j), w = contacts + 8 supports.
-
-    Equal masses split 1/2 : 1/2; a particle resting on others or pressed against an obstacle
-    moves less than a free one hitting it, as if what holds it were heavier (the Jacobi
-    counterpart of shock propagation), so one iteration removes most of an impact's overlap.
-    """
-    weight_i = max(contacts[i], 1) + OBSTACLE_WEIGHT * supports[i]
-    weight_j = max(contacts[j], 1) + OBSTACLE_WEIGHT * supports[j]
-    return weight_j / (weight_i + weight_j)
+                supports += hit
+        mobility[i] = 1.0 / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
 
 
 @numba.njit(cache=True, inline="always")
 def _pair_contact(x, xi, j, radius, diameter2):
-    """Contact (hit, normal, depth) of the particle at ``xi`` with particle j (equal radii),
-    rejecting apart pairs by their squared distance before the exact test."""
+    """Contact (hit, normal, depth) of the particle at ``xi`` with particle j (equal radii).
+
+    The normal is (x_i - x_j) / |x_i - x_j| (+y for coincident centres, as
+    physim.collide.contact_sphere_sphere), computed so that the pair (j, i) gets exactly the
+    negated normal and the same depth: the DEM forces are bitwise antisymmetric.
+    """
     rx, ry, rz = xi[0] - x[j, 0], xi[1] - x[j, 1], xi[2] - x[j, 2]
-    if rx * rx + ry * ry + rz * rz >= diameter2:
+    distance2 = rx * rx + ry * ry + rz * rz
+    if distance2 >= diameter2:
         return False, (0.0, 0.0, 0.0), 0.0
-    hit, normal, depth, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
-    return hit, normal, depth
+    if distance2 == 0.0:
+        return True, (0.0, 1.0, 0.0), 2.0 * radius
+    distance = math.sqrt(distance2)
+    inverse = 1.0 / distance
+    return True, (rx * inverse, ry * inverse, rz * inverse), 2.0 * radius - distance
 
 
 @numba.njit(parallel=True, cache=True)
-def _solve_pair_positions(x, previous, n, neighbours, neighbour_counts, pair_lambda, radius,
-                          static_friction, contacts, supports, deltas, next_contacts, depths):
-    """Jacobi pass: each particle gathers its share of every overlap plus static friction
-    (cancel the relative tangential displacement while it is below mu_s * lambda); ``depths``
-    gets each particle's deepest overlap (m)."""
+def _project(x, x_next, previous, v, n, neighbours, neighbour_counts, pair_lambda, obstacle_lambda, mobility,
+             radius, static_friction, depths, box_min, box_max, capsules, emitter_center, emitter_radius,
+             inv_h, update_velocities):
+    """One Jacobi pass from ``x`` into ``x_next``: each particle gathers its share of every
+    overlap plus static friction (cancel the relative tangential displacement of the substep
+    while it is below mu_s * lambda), then is projected out of every obstacle exactly, with the
+    same static friction.  ``depths`` gets each particle's deepest particle overlap in ``x`` (m);
+    with ``update_velocities`` also v = (x_next - x_previous) / h."""
     diameter2 = 4.0 * radius * radius
     for i in prange(n):
         xi = (x[i, 0], x[i, 1], x[i, 2])
+        mobility_i = mobility[i]
         sx = sy = sz = 0.0
         found = 0
         deepest = 0.0
@@ -523,7 +544,7 @@ def _solve_pair_positions(x, previous, n, neighbours, neighbour_counts, pair_lam
             deepest = max(deepest, depth)
             lam = pair_lambda[i, slot] + depth
             pair_lambda[i, slot] = lam
-            share = _share(contacts, supports, i, j)
+            share = mobility_i / (mobility_i + mobility[j])
             sx += share * depth * nx
             sy += share * depth * ny
             sz += share * depth * nz
@@ -539,53 +560,30 @@ def _solve_pair_positions(x, previous, n, neighbours, neighbour_counts, pair_lam
                 sz -= share * tz
             found += 1
         scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
-        deltas[i, 0] = scale * sx
-        deltas[i, 1] = scale * sy
-        deltas[i, 2] = scale * sz
-        next_contacts[i] = found
-        depths[i] = deepest
-
-
-@numba.njit(parallel=True, cache=True)
-def _apply_positions(x, previous, n, deltas, obstacle_lambda, radius, static_friction,
-                     box_min, box_max, capsules, emitter_center, emitter_radius, supports):
-    """Add the pair corrections, then project each obstacle exactly with static friction."""
-    for i in prange(n):
-        for k in range(3):
-            x[i, k] += deltas[i, k]
+        px, py, pz = xi[0] + scale * sx, xi[1] + scale * sy, xi[2] + scale * sz
         for k in range(N_OBSTACLES):
-            if not _near_obstacle(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
-                                  emitter_center, emitter_radius):
+            if not _near_obstacle(k, px, py, pz, radius, box_min, box_max, capsules, emitter_center,
+                                  emitter_radius):
                 continue
-            hit, normal, depth = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
-                                                   capsules, emitter_center, emitter_radius)
+            hit, normal, depth = _obstacle_contact(k, px, py, pz, radius, box_min, box_max, capsules,
+                                                   emitter_center, emitter_radius)
             if not hit:
                 continue
             nx, ny, nz = normal
-            x[i, 0] += depth * nx
-            x[i, 1] += depth * ny
-            x[i, 2] += depth * nz
+            px, py, pz = px + depth * nx, py + depth * ny, pz + depth * nz
             lam = obstacle_lambda[i, k] + depth
             obstacle_lambda[i, k] = lam
-            ux, uy, uz = x[i, 0] - previous[i, 0], x[i, 1] - previous[i, 1], x[i, 2] - previous[i, 2]
+            ux, uy, uz = px - previous[i, 0], py - previous[i, 1], pz - previous[i, 2]
             un = ux * nx + uy * ny + uz * nz
             tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
             if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
-                x[i, 0] -= tx
-                x[i, 1] -= ty
-                x[i, 2] -= tz
-        touching = 0
-        for k in range(N_OBSTACLES):
-            touching += obstacle_lambda[i, k] > 0.0
-        supports[i] = touching
-
-
-@numba.njit(parallel=True, cache=True)
-def _update_velocities(x, v, previous, n, inv_h):
-    """v = (x - x_previous) / h."""
-    for i in prange(n):
-        for k in range(3):
-            v[i, k] = (x[i, k] - previous[i, k]) * inv_h
+                px, py, pz = px - tx, py - ty, pz - tz
+        x_next[i, 0], x_next[i, 1], x_next[i, 2] = px, py, pz
+        depths[i] = deepest
+        if update_velocities:
+            v[i, 0] = (px - previous[i, 0]) * inv_h
+            v[i, 1] = (py - previous[i, 1]) * inv_h
+            v[i, 2] = (pz - previous[i, 2]) * inv_h
 
 
 @numba.njit(cache=True, inline="always")
@@ -609,25 +607,27 @@ def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitu
 
 
 @numba.njit(parallel=True, cache=True)
-def _solve_pair_velocities(x, v, pre_velocities, n, neighbours, neighbour_counts, pair_lambda, radius, h,
-                           restitution, friction, rest_speed, contacts, supports, deltas):
-    """Jacobi velocity pass over the particle contacts active in this substep.
+def _solve_velocities(x, v, v_next, pre_velocities, n, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
+                      mobility, radius, h, restitution, friction, rest_speed, box_min, box_max, capsules,
+                      emitter_center, emitter_radius):
+    """Jacobi velocity pass from ``v`` into ``v_next`` over the contacts active in this substep.
 
     Both particles of a contact take the same shares as in the position pass, and the sum is
-    averaged like the positions: summed friction changes of several contacts overshoot (and make
-    a resting pile jitter).
+    averaged like the positions (summed friction changes of several contacts overshoot and
+    make a resting pile jitter); then every obstacle contact is applied exactly.
     """
+    diameter2 = 4.0 * radius * radius
     for i in prange(n):
         xi = (x[i, 0], x[i, 1], x[i, 2])
+        mobility_i = mobility[i]
         ax = ay = az = 0.0
-        fx = fy = fz = 0.0
         found = 0
         for slot in range(neighbour_counts[i]):
             lam = pair_lambda[i, slot]
             if lam <= 0.0:
                 continue
             j = neighbours[i, slot]
-            _, normal, _, _ = contact_sphere_sphere(xi, radius, (x[j, 0], x[j, 1], x[j, 2]), radius)
+            _, normal, _ = _pair_contact(x, xi, j, radius, diameter2)
             nx, ny, nz = normal
             pre_normal = ((pre_velocities[i, 0] - pre_velocities[j, 0]) * nx
                           + (pre_velocities[i, 1] - pre_velocities[j, 1]) * ny
@@ -635,80 +635,185 @@ def _solve_pair_velocities(x, v, pre_velocities, n, neighbours, neighbour_counts
             dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
                 nx, ny, nz, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], pre_normal, lam, h,
                 restitution, friction, rest_speed)
-            share = _share(contacts, supports, i, j)
-            ax += share * dnx
-            ay += share * dny
-            az += share * dnz
-            fx += share * dfx
-            fy += share * dfy
-            fz += share * dfz
+            share = mobility_i / (mobility_i + mobility[j])
+            ax += share * (dnx + dfx)
+            ay += share * (dny + dfy)
+            az += share * (dnz + dfz)
             found += 1
         scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
-        deltas[i, 0] = scale * (ax + fx)
-        deltas[i, 1] = scale * (ay + fy)
-        deltas[i, 2] = scale * (az + fz)
+        wx, wy, wz = v[i, 0] + scale * ax, v[i, 1] + scale * ay, v[i, 2] + scale * az
+        for k in range(N_OBSTACLES):
+            lam = obstacle_lambda[i, k]
+            if lam <= 0.0:
+                continue
+            _, normal, _ = _obstacle_contact(k, xi[0], xi[1], xi[2], radius, box_min, box_max,
+                                             capsules, emitter_center, emitter_radius)
+            nx, ny, nz = normal
+            pre_normal = pre_velocities[i, 0] * nx + pre_velocities[i, 1] * ny + pre_velocities[i, 2] * nz
+            dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
+                nx, ny, nz, wx, wy, wz, pre_normal, lam, h, restitution, friction, rest_speed)
+            wx, wy, wz = wx + dnx + dfx, wy + dny + dfy, wz + dnz + dfz
+        v_next[i, 0], v_next[i, 1], v_next[i, 2] = wx, wy, wz
 
 
 @numba.njit(parallel=True, cache=True)
-def _apply_velocities(x, v, pre_velocities, n, deltas, obstacle_lambda, radius, h, restitution,
-                      friction, rest_speed, box_min, box_max, capsules, emitter_center, emitter_radius):
-    """Add the pair velocity changes, then apply each active obstacle contact exactly."""
+def _rebound_positions(x, pre_velocities, n, obstacle_lambda, radius, restitution, rest_speed, box_min, box_max,
+                       capsules, emitter_center, emitter_radius):
+    """Move every particle that bounced off an obstacle in this substep by e lambda along the
+    normal: where it would be had it hit at the exact time of impact and left at e times its
+    speed (a particle arriving at speed u, lambda = u h - gap deep, is e lambda out at the end
+    of the substep).  Without it the rebound loses up to e u h of height per bounce."""
     for i in prange(n):
-        for k in range(3):
-            v[i, k] += deltas[i, k]
         for k in range(N_OBSTACLES):
             lam = obstacle_lambda[i, k]
             if lam <= 0.0:
                 continue
             _, normal, _ = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
                                              capsules, emitter_center, emitter_radius)
-            nx, ny, nz = normal
-            pre_normal = pre_velocities[i, 0] * nx + pre_velocities[i, 1] * ny + pre_velocities[i, 2] * nz
-            dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
-                nx, ny, nz, v[i, 0], v[i, 1], v[i, 2], pre_normal, lam, h, restitution, friction, rest_speed)
-            v[i, 0] += dnx + dfx
-            v[i, 1] += dny + dfy
-            v[i, 2] += dnz + dfz
+            pre_normal = (pre_velocities[i, 0] * normal[0] + pre_velocities[i, 1] * normal[1]
+                          + pre_velocities[i, 2] * normal[2])
+            if -pre_normal > rest_speed:
+                for axis in range(3):
+                    x[i, axis] += restitution * lam * normal[axis]
 
 
 @numba.njit(cache=True)
-def _pbd_substeps(x, v, n, previous, pre_velocities, deltas, contacts, next_contacts, supports, depths,
-                  obstacle_lambda, neighbours,
-                  neighbour_counts, pair_lambda, reference, gravity, radius, restitution, friction,
+def _copy_rows(source, target, n):
+    """target[:n] = source[:n] for (N, 3) arrays."""
+    for i in range(n):
+        for k in range(3):
+            target[i, k] = source[i, k]
+
+
+@numba.njit(cache=True)
+def _pbd_substeps(x, v, n, x_next, v_next, previous, pre_velocities, mobility, depths, members,
+                  obstacle_lambda,
+                  neighbours, neighbour_counts, pair_lambda, reference, gravity, radius, restitution, friction,
                   static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h,
                   iterations, first, substeps, half_skin, fresh_list):
-    """Run substeps ``first..substeps-1``; return the first one that needs a new neighbour list."""
+    """Run substeps ``first..substeps-1``; return the first one that needs a new neighbour list.
+
+    The Jacobi passes alternate between ``x`` and ``x_next`` (the velocity pass writes
+    ``v_next``, which the next prediction reads); the results always end in ``x`` and ``v``.
+    """
     g = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
     rest_speed = 2.0 * g * h
+    pending = False  # the latest velocities are in v_next
     for s in range(first, substeps):
-        if not (fresh_list and s == first) and _needs_rebuild(x, v, reference, n, h, half_skin):
+        velocity = v_next if pending else v
+        if not (fresh_list and s == first) and _needs_rebuild(x, velocity, reference, n, h, half_skin):
+            if pending:
+                _copy_rows(v_next, v, n)
             return s
-        _predict(x, v, previous, pre_velocities, n, neighbour_counts, pair_lambda, obstacle_lambda, gravity, h)
-        _count_contacts(x, n, neighbours, neighbour_counts, radius, box_min, box_max, capsules,
-                        emitter_center, emitter_radius, contacts, supports)
-        for _ in range(iterations):
-            _solve_pair_positions(x, previous, n, neighbours, neighbour_counts, pair_lambda, radius,
-                                  static_friction, contacts, supports, deltas, next_contacts, depths)
-            contacts, next_contacts = next_contacts, contacts
-            _apply_positions(x, previous, n, deltas, obstacle_lambda, radius, static_friction,
-                             box_min, box_max, capsules, emitter_center, emitter_radius, supports)
-        _update_velocities(x, v, previous, n, 1.0 / h)
-        _solve_pair_velocities(x, v, pre_velocities, n, neighbours, neighbour_counts, pair_lambda, radius, h,
-                               restitution, friction, rest_speed, contacts, supports, deltas)
-        _apply_velocities(x, v, pre_velocities, n, deltas, obstacle_lambda, radius, h, restitution,
-                          friction, rest_speed, box_min, box_max, capsules, emitter_center, emitter_radius)
-    # Post-stabilisation (as Box2D's position correction): position-only Jacobi passes until no
-    # overlap exceeds STABILIZATION_TOLERANCE r.  Velocities stay as solved, so no kinetic
-    # energy is injected; the passes run only where an impact left an overlap.
-    for _ in range(MAX_STABILIZATION):
-        _solve_pair_positions(x, previous, n, neighbours, neighbour_counts, pair_lambda, radius, 0.0,
-                              contacts, supports, deltas, next_contacts, depths)
-        if _largest(depths, n) <= STABILIZATION_TOLERANCE * radius:
-            break
-        contacts, next_contacts = next_contacts, contacts
-        _apply_positions(x, previous, n, deltas, obstacle_lambda, radius, 0.0, box_min, box_max, capsules,
-                         emitter_center, emitter_radius, supports)
+        _predict(x, v, velocity, previous, pre_velocities, n, neighbour_counts, pair_lambda, obstacle_lambda,
+                 gravity, h)
+        _count_contacts(x, n, neighbours, neighbour_counts, mobility, radius, box_min, box_max, capsules,
+                        emitter_center, emitter_radius)
+        source, target = x, x_next
+        for iteration in range(iterations):
+            _project(source, target, previous, v, n, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
+                     mobility, radius, static_friction, depths, box_min, box_max, capsules, emitter_center,
+                     emitter_radius, 1.0 / h, iteration == iterations - 1)
+            source, target = target, source
+        if iterations % 2 == 1:
+            _copy_rows(x_next, x, n)
+        _solve_velocities(x, v, v_next, pre_velocities, n, neighbours, neighbour_counts, pair_lambda,
+                          obstacle_lambda, mobility, radius, h, restitution, friction, rest_speed, box_min,
+                          box_max, capsules, emitter_center, emitter_radius)
+        if restitution > 0.0:
+            _rebound_positions(x, pre_velocities, n, obstacle_lambda, radius, restitution, rest_speed, box_min,
+                               box_max, capsules, emitter_center, emitter_radius)
+        pending = True
+    if pending:
+        _copy_rows(v_next, v, n)
+    _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, radius, box_min, box_max,
+               capsules, emitter_center, emitter_radius)
     return substeps
+
+
+@numba.njit(parallel=True, cache=True)
+def _pair_depths(x, n, neighbours, neighbour_counts, radius, depths):
+    """Deepest particle overlap of every particle (m, 0 if none): depths (n,)."""
+    diameter2 = 4.0 * radius * radius
+    for i in prange(n):
+        xi = (x[i, 0], x[i, 1], x[i, 2])
+        deepest = 0.0
+        for slot in range(neighbour_counts[i]):
+            hit, _, depth = _pair_contact(x, xi, neighbours[i, slot], radius, diameter2)
+            if hit:
+                deepest = max(deepest, depth)
+        depths[i] = deepest
+
+
+@numba.njit(cache=True, inline="always")
+def _push_out_of_obstacles(x, i, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
+    """Project particle i out of every obstacle (no friction)."""
+    for k in range(N_OBSTACLES):
+        if _near_obstacle(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules, emitter_center,
+                          emitter_radius):
+            hit, normal, depth = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                                   capsules, emitter_center, emitter_radius)
+            if hit:
+                for axis in range(3):
+                    x[i, axis] += depth * normal[axis]
+
+
+@numba.njit(cache=True)
+def _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, radius, box_min, box_max,
+               capsules, emitter_center, emitter_radius):
+    """Post-stabilisation (as Box2D's position correction): remove every particle overlap deeper
+    than STABILIZATION_TOLERANCE r / 2 by position-only Gauss-Seidel passes, without friction
+    (at most MAX_STABILIZATION passes); return the passes run.
+
+    Velocities stay as solved, so no kinetic energy is injected.  One parallel pass measures
+    every overlap; only the particles with an overlap deeper than half the tolerance take part
+    (``members``), joined by every particle they push, so a pass costs as much as the impacts
+    that left overlaps, not the whole pile.  The passes run serially in member order (the same
+    for any thread count), which lets Gauss-Seidel resolve each overlap at once: a pair moves
+    apart by its whole depth, shared by mobility.  They stop at the first pass that moves
+    nothing, so every overlap is then verified to be at most half the tolerance.
+    """
+    _pair_depths(x, n, neighbours, neighbour_counts, radius, depths)
+    tolerance = STABILIZATION_TOLERANCE * radius
+    count = 0
+    for i in range(n):
+        if depths[i] > tolerance:
+            members[count] = i
+            count += 1
+    if count == 0:
+        return 0
+    for i in range(n):
+        depths[i] = -1.0  # marks non-members from now on
+    for k in range(count):
+        depths[members[k]] = 0.0
+    diameter2 = 4.0 * radius * radius
+    passes = 0
+    while passes < MAX_STABILIZATION:
+        passes += 1
+        moved = False
+        k = 0
+        while k < count:  # members joining during the pass are visited in the same pass
+            i = members[k]
+            k += 1
+            for slot in range(neighbour_counts[i]):
+                j = neighbours[i, slot]
+                hit, normal, depth = _pair_contact(x, (x[i, 0], x[i, 1], x[i, 2]), j, radius, diameter2)
+                if not hit or depth <= tolerance:
+                    continue
+                moved = True
+                share = mobility[i] / (mobility[i] + mobility[j])
+                for axis in range(3):
+                    x[i, axis] += share * depth * normal[axis]
+                    x[j, axis] -= (1.0 - share) * depth * normal[axis]
+                _push_out_of_obstacles(x, j, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
+                if depths[j] < 0.0:
+                    depths[j] = 0.0
+                    members[count] = j
+                    count += 1
+            _push_out_of_obstacles(x, i, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
+        if not moved:
+            break
+    return passes
 
 
 @numba.njit(cache=True)
@@ -718,7 +823,6 @@ def _largest(values, n):
     for i in range(n):
         largest = max(largest, values[i])
     return largest
-
 
 # ----------------------------------------------------------------------------------------------
 # DEM force law (linear spring-dashpot normal force, Coulomb-capped viscous tangential force)
@@ -873,9 +977,12 @@ def build_granular(n_particles: int = 2000, radius: float = 0.05, density: float
 
 
 def obstacle_args(model: GranularModel) -> tuple:
-    """``(box_min, box_max, capsules, emitter_center, emitter_radius)`` as the kernels take them
-    (3-tuples of floats, the (2, 7) capsule array, a float)."""
-    return (tuple(float(c) for c in model.box_min), tuple(float(c) for c in model.box_max), model.capsules,
+    """``(box_min, box_max, capsules, emitter_center, emitter_radius)`` as the kernels take them:
+    3-tuples of floats, the capsule rows ``(ax, ay, az, bx, by, bz, radius)`` flattened into one
+    14-tuple, a float.  Tuples, not arrays: Numba keeps them in registers, which makes the
+    per-particle obstacle tests ~6x cheaper than reading the (2, 7) array."""
+    return (tuple(float(c) for c in model.box_min), tuple(float(c) for c in model.box_max),
+            tuple(float(c) for c in model.capsules.ravel()),
             tuple(float(c) for c in model.emitter_center), float(model.emitter_radius))
 
 
@@ -975,10 +1082,10 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
 def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int:
     x, v = state.positions, state.velocities
     if model.contact_model == "pbd":
-        return _pbd_substeps(x, v, n, workspace.previous, workspace.pre_velocities, workspace.deltas,
-                             workspace.contacts, workspace.next_contacts, workspace.supports, workspace.depths,
-                             workspace.obstacle_lambda, workspace.neighbours,
-                             workspace.neighbour_counts, workspace.pair_lambda, state.reference_positions, model.gravity, model.radius,
+        w = workspace
+        return _pbd_substeps(x, v, n, w.positions_next, w.velocities_next, w.previous, w.pre_velocities,
+                             w.mobility, w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts,
+                             w.pair_lambda, state.reference_positions, model.gravity, model.radius,
                              model.restitution, model.friction, model.static_friction, *obstacle_args(model),
                              h, model.iterations, first, model.substeps, half_skin, fresh)
     method = METHODS[model.integrator]
