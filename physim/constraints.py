@@ -29,7 +29,8 @@ thread count.  A cloth grid needs 12 colours (each particle has 12 constraints),
 possible.
 
 Forces along the same topology (the "springs" model of the cloth scene) gather per particle
-through :func:`incidence` instead: each particle sums the forces of its own constraints.
+through :func:`incidence` instead: each particle sums the forces of its own constraints (those
+it starts, a contiguous range, then those it ends).
 """
 
 from __future__ import annotations
@@ -218,37 +219,31 @@ def solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h
             _project_range(start, end, x, inv_mass, pairs, rest_lengths, compliance, inverse_h2)
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _fill_incidence(pairs, start, constraint, sign):
-    cursor = start[:-1].copy()
-    for k in range(pairs.shape[0]):
-        for end in range(2):
-            i = pairs[k, end]
-            constraint[cursor[i]] = k
-            sign[cursor[i]] = 1.0 if end == 0 else -1.0
-            cursor[i] += 1
-
-
 def incidence(pairs: np.ndarray, n_particles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Constraints of each particle in compressed rows, for per-particle gathers.
 
+    ``pairs`` must be sorted by their first particle, so that the constraints whose first end is
+    particle i form the contiguous range ``first_start[i]:first_start[i+1]`` and a gather reads
+    them in memory order.
+
     Returns
     -------
-    start : ndarray (N+1,) int64
-        Particle i's entries are ``start[i]:start[i+1]``.
-    constraint : ndarray (2M,) int64
-        Constraint index of each entry (ascending per particle).
-    sign : ndarray (2M,) float64
-        +1 where the particle is ``pairs[k, 0]``, -1 where it is ``pairs[k, 1]``.
+    first_start : ndarray (N+1,) int64
+        Constraints ``first_start[i]:first_start[i+1]`` have ``pairs[k, 0] == i``.
+    second_start : ndarray (N+1,) int64
+        Particle i's entries of ``second`` are ``second_start[i]:second_start[i+1]``.
+    second : ndarray (M,) int64
+        Constraints with ``pairs[k, 1] == i``, ascending per particle.
     """
     pairs = np.ascontiguousarray(pairs, dtype=np.int64)
-    counts = np.bincount(pairs.reshape(-1), minlength=n_particles)
-    start = np.zeros(n_particles + 1, dtype=np.int64)
-    np.cumsum(counts, out=start[1:])
-    constraint = np.zeros(2 * pairs.shape[0], dtype=np.int64)
-    sign = np.zeros(2 * pairs.shape[0], dtype=np.float64)
-    _fill_incidence(pairs, start, constraint, sign)
-    return start, constraint, sign
+    if np.any(np.diff(pairs[:, 0]) < 0):
+        raise ConfigError("incidence needs pairs sorted by their first particle")
+    first_start = np.zeros(n_particles + 1, dtype=np.int64)
+    np.cumsum(np.bincount(pairs[:, 0], minlength=n_particles), out=first_start[1:])
+    second_start = np.zeros(n_particles + 1, dtype=np.int64)
+    np.cumsum(np.bincount(pairs[:, 1], minlength=n_particles), out=second_start[1:])
+    second = np.argsort(pairs[:, 1], kind="stable").astype(np.int64)
+    return first_start, second_start, second
 
 
 @numba.njit(cache=True, error_model="numpy")

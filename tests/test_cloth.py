@@ -328,6 +328,30 @@ def test_same_bits_with_one_and_two_threads_self_collision_on():
     assert digests[0] == digests[1] and len(digests[0]) == 64
 
 
+def test_fused_symplectic_springs_frame_gives_the_bits_of_the_generic_integrator_path():
+    from physim.scenes.cloth import PARALLEL_THRESHOLD, generic_springs_frame
+
+    kwargs = dict(nx=64, ny=64, spacing=0.05, areal_density=40.0, model="springs", integrator="symplectic_euler",
+                  substeps=16, layout="sheet", pinned="corners", sheet_height=0.4, wind=[3.0, -2.0, 1.0],
+                  colliders=[{"type": "sphere", "center": [0.3, 0.1, 0.0], "radius": 0.2}])
+    fused, generic = Cloth(**kwargs), Cloth(**kwargs)
+    assert fused.model.n_particles >= PARALLEL_THRESHOLD
+    threads = numba.get_num_threads()
+    try:
+        for _ in range(12):
+            numba.set_num_threads(1)
+            fused.step(FRAME)  # one thread, fused kernel
+            numba.set_num_threads(threads)
+            generic_springs_frame(generic.model, generic.state, FRAME / 16, threads)  # all threads, generic kernels
+            generic.state.clock[0] += FRAME
+    finally:
+        numba.set_num_threads(threads)
+    assert fused.state.count[0] == 0  # the contacts ran: wind, sphere and ground all touched the sheet
+    assert fused.positions[:, 1].min() < 0.3
+    for name, array in vars(fused.state).items():
+        np.testing.assert_array_equal(array, getattr(generic.state, name), err_msg=name)
+
+
 @pytest.mark.parametrize("kwargs", [{}, {"model": "springs", "integrator": "verlet", "self_collision": False}])
 def test_save_load_step_is_bitwise_the_continuous_run(tmp_path, kwargs):
     scene = Cloth(**kwargs)

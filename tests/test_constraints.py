@@ -97,12 +97,13 @@ def test_tethers_pull_only_overstretched_particles_back_to_their_length():
 
 
 def test_incidence_lists_every_constraint_at_both_ends():
-    pairs = np.array([[0, 2], [2, 1], [1, 0]])
-    start, index, sign = constraints.incidence(pairs, 3)
+    pairs = np.array([[0, 2], [1, 0], [1, 2], [2, 1]])
+    first_start, second_start, second = constraints.incidence(pairs, 3)
     for i in range(3):
-        entries = {(int(index[e]), float(sign[e])) for e in range(start[i], start[i + 1])}
-        expected = {(k, 1.0) for k in range(3) if pairs[k, 0] == i} | {(k, -1.0) for k in range(3) if pairs[k, 1] == i}
-        assert entries == expected
+        assert set(range(first_start[i], first_start[i + 1])) == {k for k in range(4) if pairs[k, 0] == i}
+        assert list(second[second_start[i]:second_start[i + 1]]) == [k for k in range(4) if pairs[k, 1] == i]
+    with pytest.raises(ConfigError):
+        constraints.incidence(pairs[::-1], 3)  # not sorted by the first particle
 
 
 @pytest.mark.parametrize("pairs, rest, compliance", [
