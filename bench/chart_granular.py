@@ -42,10 +42,11 @@ def step_ms(scene: Granular, steps: int) -> float:
 def scaling(quick: bool) -> None:
     sizes = [1000, 2000, 4000] if quick else [1000, 2000, 4000, 8000, 16_000, 32_768, 65_536, 131_072]
     figure, axes = plt.subplots(figsize=(6.4, 4.4))
-    for model, steps in (("pbd", 5 if quick else 10), ("dem", 2 if quick else 3)):
+    for model, work in (("pbd", 10_000 if quick else 20_000), ("dem", 4_000 if quick else 6_000)):
         times = []
         for n in tqdm(sizes, desc=f"scaling {model}"):
             radius = 0.05 * min(1.0, (32_768 / n) ** (1.0 / 3.0))
+            steps = max(2, min(10, work // n))  # fewer steps at large N: the sweep ends in minutes
             times.append(step_ms(Granular(n_particles=n, radius=radius, prefill=True, model=model), steps))
         axes.loglog(sizes, times, "o-", label=f"{model} (substeps {Granular(model=model).model.substeps})")
     axes.axhline(1000.0 / 60.0, color="k", linestyle=":", label="60 steps/s")
@@ -90,7 +91,7 @@ def energy_drift(options: dict, seconds: float) -> tuple[float, float]:
 
 
 def accuracy(quick: bool) -> None:
-    seconds = 1.0 if quick else 4.0
+    seconds = 1.0 if quick else 2.0
     curves = {"pbd, iterations 2": [{"substeps": s, "iterations": 2} for s in ((2, 8) if quick else (2, 4, 8, 16))],
               "pbd, substeps 8": [{"substeps": 8, "iterations": i} for i in ((1, 4) if quick else (1, 2, 4, 8))]}
     for integrator in DEM_INTEGRATORS:

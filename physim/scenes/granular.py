@@ -15,8 +15,10 @@ Every step runs one pipeline, all of it in Numba kernels::
     emit (counter-based jitter)            -> new particles on the emitter's lower half
     per substep h = dt / substeps:
         neighbour list still valid?        -> else rebuild it from physim.grid (dense grid)
-        "pbd": predict -> Jacobi contact projection x iterations -> v = dx/h -> velocity pass
+        "pbd": predict -> mobility -> Jacobi contact projection x iterations -> v = dx/h
+               -> velocity pass -> rebound positions
         "dem": one step of a physim.integrators kernel with the spring-dashpot force law
+    "pbd": Gauss-Seidel post-stabilisation of the overlaps an impact left (> 1% of r)
 
 Why a Verlet neighbour list.  Contacts are searched among the pairs closer than
 ``2 r + skin`` at the last rebuild (``neighbours`` (N, K), ``neighbour_counts``); the list stays
@@ -25,10 +27,15 @@ almost never and a pouring one about once per substep.  The rebuild positions ar
 state, so a checkpoint reproduces the same lists and a resumed run stays bitwise identical.
 
 Why Jacobi with gathering.  Each particle sums the corrections of all its contacts (reading
-only the previous iterate) and writes only its own row, so the kernels run in parallel with
-no races and give bitwise the same result for any thread count.  Corrections between particles
-are shared by contact weight (``_share``) and averaged (``min(1, RELAXATION / contacts)``,
-Macklin et al. 2014); the static obstacles (walls, cylinders, emitter) are then projected exactly per particle.
+only the previous iterate, one buffer) and writes only its own row of the other buffer, so the
+kernels run in parallel with no races and give bitwise the same result for any thread count.
+Corrections between particles are shared by mobility (``_count_contacts``, mass scaling) and
+averaged (``min(1, RELAXATION / contacts)``, Macklin et al. 2014); the static obstacles (walls,
+cylinders, emitter) are then projected exactly per particle in the same pass.
+
+Why Gauss-Seidel for the post-stabilisation only.  It runs over the few particles an impact
+left overlapping, serially in a fixed order (the same for any thread count), where Gauss-Seidel
+resolves an overlap at once; the substeps' Jacobi passes run over the whole pile in parallel.
 
 Inactive particles (not emitted yet) are parked far outside the box, in a grid cell no particle
 in the box ever visits, so the grid and every buffer keep one size for the whole run.
