@@ -237,6 +237,18 @@ def test_cloth_dropped_over_a_sphere_folds_without_passing_through_itself():
     assert centre_distance.min() >= 0.3
 
 
+def test_neighbour_lists_grow_so_that_no_neighbour_is_ever_dropped():
+    from physim.scenes.cloth import INITIAL_NEIGHBOURS, NeighbourLists
+
+    x = np.random.default_rng(1).uniform(0.0, 0.3, size=(500, 3))  # ~80 points within 0.1 m of each
+    lists = NeighbourLists(500, 0.05)
+    lists.find(x, 0.1, 1)
+    assert lists.counts.max() > INITIAL_NEIGHBOURS
+    found = {(min(i, int(j)), max(i, int(j))) for i in range(500) for j in lists.neighbours[i, :lists.counts[i]]}
+    assert found == {tuple(p) for p in grid.pairs(x, 0.1).tolist()}
+    assert lists.counts.sum() == 2 * len(found)  # each pair in both lists, once
+
+
 def test_colliders_keep_every_vertex_out_of_boxes_and_capsules():
     sheet = Cloth(nx=12, ny=12, spacing=0.1, layout="sheet", pinned=None, sheet_height=1.0, air_density=0.0,
                   colliders=[{"type": "box", "min": [-0.3, 0.0, -0.3], "max": [0.0, 0.5, 0.3]},

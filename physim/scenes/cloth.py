@@ -1,10 +1,10 @@
 """Cloth flag: XPBD or spring cloth blown by gusty wind, pinned to a pole above the ground.
 
 The thesis's flag solved its constraints in Python loops, pushed it with a uniform wind
-acceleration and let the cloth pass through itself.  Here one compiled kernel runs a whole
-frame of the "small steps" XPBD scheme (Macklin et al. 2019)::
+acceleration and let the cloth pass through itself.  Here compiled kernels run the "small
+steps" XPBD scheme (Macklin et al. 2019)::
 
-    per step dt:     neighbour lists for self-collision (uniform grid, physim.grid)
+    per 4 substeps:  neighbour lists for self-collision (uniform grid, physim.grid)
     per substep h:   wind forces per triangle   -> gathered per vertex
                      predict  v += h (g + f / m),  x_prev = x,  x += h v
                      solve    distance constraints, one coloured pass (physim.constraints)
@@ -29,8 +29,8 @@ The thickness is below the shortest rest length, so no pair of neighbours in the
 inside it and no exclusion list is needed; above ``0.71 * spacing`` it also closes the hole in
 the middle of every quad.  Particle speeds are limited to ``0.2 * thickness / h`` so that no
 particle moves more than a fifth of the thickness per substep and cannot tunnel through a layer;
-neighbour lists are found once per step within the thickness plus the largest distance two
-particles can close during the step.
+neighbour lists are found every NEIGHBOUR_REFRESH substeps within the thickness plus the largest
+distance two particles can close meanwhile, and grow rather than drop a neighbour.
 """
 
 from __future__ import annotations
@@ -52,8 +52,11 @@ from .base import Scene
 
 #: Particles from which the kernels run their loops in parallel (below, thread start-up costs more).
 PARALLEL_THRESHOLD = 4096
-#: Neighbours kept per particle for self-collision (the lists are found once per step).
-MAX_NEIGHBOURS = 48
+#: Room for neighbours per particle in the self-collision lists at first; they grow when more are found.
+INITIAL_NEIGHBOURS = 32
+#: XPBD substeps between two self-collision neighbour searches: each search covers the distance two
+#: particles can close in that many speed-limited substeps (0.4 thickness per substep).
+NEIGHBOUR_REFRESH = 4
 #: Divergence bounds: no cloth here moves this fast (m/s) or stretches an edge this much (relative).
 MAX_SPEED = 500.0
 MAX_STRAIN = 10.0
@@ -242,7 +245,6 @@ def collide(x, previous, inv_mass, margin, friction, ground, ground_height, sphe
 @numba.njit(cache=True, error_model="numpy")
 def _neighbours_range(start, end, x, radius2, origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys,
                       neighbours, counts):
-    dropped = 0
     capacity = neighbours.shape[1]
     for i in range(start, end):
         cx, cy, cz = hashed_cell(x[i, 0], x[i, 1], x[i, 2], origin, inv_cell)
@@ -259,32 +261,64 @@ def _neighbours_range(start, end, x, radius2, origin, inv_cell, table_mask, cell
                 if j != i and dx * dx + dy * dy + dz * dz < radius2:
                     if found < capacity:
                         neighbours[i, found] = j
-                        found += 1
-                    else:
-                        dropped += 1
+                    found += 1
         counts[i] = found
-    return dropped
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def find_neighbours(x, radius, origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys, neighbours,
                     counts, chunks):
-    """Fill ``neighbours[i, :counts[i]]`` with the particles closer than ``radius`` (m) to i.
+    """Count in ``counts[i]`` the particles closer than ``radius`` (m) to i and list them in
+    ``neighbours[i]`` (N, K) as far as they fit (all of them when ``counts.max() <= K``).
 
     Takes the arrays of a hashed :class:`physim.grid.UniformGrid` built on ``x`` (N, 3) with
-    cells of at least ``radius``.  Returns how many neighbours did not fit (K per particle).
+    cells of at least ``radius``.  :class:`NeighbourLists` grows K and searches again when they
+    did not fit.
     """
     n = x.shape[0]
     radius2 = radius * radius
     if chunks <= 1:
-        return _neighbours_range(0, n, x, radius2, origin, inv_cell, table_mask, cell_start, sorted_ids,
-                                 sorted_keys, neighbours, counts)
-    dropped = 0
+        _neighbours_range(0, n, x, radius2, origin, inv_cell, table_mask, cell_start, sorted_ids, sorted_keys,
+                          neighbours, counts)
+        return
     for chunk in prange(chunks):
         start, end = _chunk(0, n, chunk, chunks)
-        dropped += _neighbours_range(start, end, x, radius2, origin, inv_cell, table_mask, cell_start, sorted_ids,
-                                     sorted_keys, neighbours, counts)
-    return dropped
+        _neighbours_range(start, end, x, radius2, origin, inv_cell, table_mask, cell_start, sorted_ids,
+                          sorted_keys, neighbours, counts)
+
+
+class NeighbourLists:
+    """Self-collision neighbour lists that never drop a neighbour: they grow instead.
+
+    Attributes
+    ----------
+    neighbours : ndarray (N, K) int64
+        ``neighbours[i, :counts[i]]`` are the particles found near i at the last :meth:`find`.
+    counts : ndarray (N,) int64
+    grid : UniformGrid
+        The hashed broad phase, its cell set to the search radius.
+    """
+
+    def __init__(self, n_particles: int, cell_size: float) -> None:
+        self.grid = UniformGrid(cell_size)
+        self.neighbours = np.zeros((n_particles, INITIAL_NEIGHBOURS), dtype=np.int64)
+        self.counts = np.zeros(n_particles, dtype=np.int64)
+
+    def find(self, positions: np.ndarray, radius: float, chunks: int) -> None:
+        """List every particle closer than ``radius`` (m) to each particle of ``positions`` (N, 3).
+
+        When some particle has more neighbours than K, K grows to a quarter above the largest
+        count and the search runs again, so the lists are always complete (the buffer only
+        grows, so this allocates only a few times in a run).
+        """
+        grid = self.grid
+        grid.set_cell_size(radius * (1.0 + 1e-3))
+        grid.build(positions)
+        find_neighbours(positions, radius, *grid.arrays, self.neighbours, self.counts, chunks)
+        largest = int(self.counts.max(initial=0))
+        if largest > self.neighbours.shape[1]:
+            self.neighbours = np.zeros((positions.shape[0], largest + largest // 4 + 1), dtype=np.int64)
+            find_neighbours(positions, radius, *grid.arrays, self.neighbours, self.counts, chunks)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -522,18 +556,17 @@ def _finish(x, v, previous, inv_mass, inverse_h, margin, friction, ground, groun
 
 
 @numba.njit(cache=True, error_model="numpy")
-def xpbd_frame(x, v, wind, clock, dt, substeps, decay, speed_limit, chunks,
+def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, chunks,
                inv_mass, gravity, pairs, rest_lengths, compliance, colour_starts, anchors, anchor_lengths,
                triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
                self_collision, neighbours, counts, thickness, self_friction,
                margin, friction, ground, ground_height, spheres, capsules, boxes,
                previous, triangle_forces, corrections, touched):
-    """Advance positions ``x`` and velocities ``v`` (N, 3) by ``dt`` s in ``substeps`` XPBD substeps.
+    """Advance positions ``x`` and velocities ``v`` (N, 3) by ``substeps`` XPBD substeps of ``h`` s.
 
     ``decay`` = exp(-linear_damping h); ``speed_limit`` (m/s) caps particle speeds (0: none);
-    ``clock`` (1,) s is the gust time and advances by dt.  The last four arrays are scratch.
+    ``clock`` (1,) s is the gust time and advances by substeps h.  The last four arrays are scratch.
     """
-    h = dt / substeps
     inverse_h = 1.0 / h
     inverse_h2 = inverse_h * inverse_h
     aero = air[0] > 0.0
@@ -550,7 +583,7 @@ def xpbd_frame(x, v, wind, clock, dt, substeps, decay, speed_limit, chunks,
                      chunks)
         _finish(x, v, previous, inv_mass, inverse_h, margin, friction, ground, ground_height, spheres,
                 capsules, boxes, touched, chunks)
-    clock[0] += dt
+    clock[0] += substeps * h
 
 
 # ----------------------------------------------------------------------------------------------
@@ -864,9 +897,9 @@ class ClothModel:
         1/s.
     parallel : bool
         Run the kernels' loops in parallel (N >= ``PARALLEL_THRESHOLD``).
-    grid : UniformGrid
-        Broad phase of the self-collision (rebuilt every step).
-    previous, triangle_forces, corrections, spring_forces, normals, neighbours, neighbour_counts, touched
+    neighbour_lists : NeighbourLists
+        Self-collision neighbours (searched every step, or every NEIGHBOUR_REFRESH xpbd substeps).
+    previous, triangle_forces, corrections, spring_forces, normals, touched
         Scratch buffers.
     """
 
@@ -910,14 +943,12 @@ class ClothModel:
     substeps: int
     linear_damping: float
     parallel: bool
-    grid: UniformGrid
     previous: np.ndarray
     triangle_forces: np.ndarray
     corrections: np.ndarray
     spring_forces: np.ndarray
     normals: np.ndarray
-    neighbours: np.ndarray
-    neighbour_counts: np.ndarray
+    neighbour_lists: NeighbourLists
     touched: np.ndarray
 
     @property
@@ -1026,10 +1057,9 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         self_collision=p["self_collision"], thickness=p["thickness"], self_friction=p["self_friction"],
         model=model_name, integrator=integrator.name, substeps=p["substeps"],
         linear_damping=p["linear_damping"], parallel=n >= PARALLEL_THRESHOLD,
-        grid=UniformGrid(p["thickness"]),
         previous=np.zeros((n, 3)), triangle_forces=np.zeros((triangles.shape[0], 3)),
         corrections=np.zeros((n, 3)), spring_forces=np.zeros((m, 3)), normals=np.zeros((n, 3)),
-        neighbours=np.zeros((n, MAX_NEIGHBOURS), dtype=np.int64), neighbour_counts=np.zeros(n, dtype=np.int64),
+        neighbour_lists=NeighbourLists(n, p["thickness"]),
         touched=np.zeros(n, dtype=np.uint8),
     )
     velocities = np.zeros((n, 3))
@@ -1042,36 +1072,40 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
     return model, state
 
 
-def _neighbour_lists(model: ClothModel, state: ClothState, dt: float, chunks: int) -> None:
-    """Neighbours within the thickness plus the distance two particles can close in ``dt``."""
-    speed_bound = 1.5 * _max_speed(state.velocities) + float(np.linalg.norm(model.gravity)) * dt
-    if model.model == "xpbd":
-        speed_bound = min(speed_bound, SPEED_LIMIT_FRACTION * model.thickness * model.substeps / dt)
-    radius = model.thickness + 2.0 * speed_bound * dt
-    grid = model.grid
-    grid.set_cell_size(radius * (1.0 + 1e-3))
-    grid.build(state.positions)
-    find_neighbours(state.positions, radius, *grid.arrays, model.neighbours, model.neighbour_counts, chunks)
+def _search_radius(model: ClothModel, state: ClothState, span: float, speed_cap: float) -> float:
+    """Self-collision search radius (m) for the next ``span`` s: the thickness plus the distance two
+    particles can close, from 1.5 x the largest speed plus g span, at most ``speed_cap`` (m/s)."""
+    speed_bound = min(1.5 * _max_speed(state.velocities) + float(np.linalg.norm(model.gravity)) * span, speed_cap)
+    return model.thickness + 2.0 * speed_bound * span
 
 
 def step(model: ClothModel, state: ClothState, dt: float) -> None:
     """Advance ``state`` by ``dt`` seconds in ``model.substeps`` substeps (in place)."""
     chunks = numba.get_num_threads() if model.parallel else 1
-    if model.self_collision:
-        _neighbour_lists(model, state, dt, chunks)
+    lists = model.neighbour_lists
     h = dt / model.substeps
     if model.model == "xpbd":
+        # with self-collision the speed limit bounds how far particles close per substep, so the
+        # neighbours are searched every NEIGHBOUR_REFRESH substeps within a few thicknesses
         speed_limit = SPEED_LIMIT_FRACTION * model.thickness / h if model.self_collision else 0.0
-        xpbd_frame(state.positions, state.velocities, state.wind, state.clock, dt, model.substeps,
-                   math.exp(-model.linear_damping * h), speed_limit, chunks,
-                   model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.compliance,
-                   model.colour_starts, model.anchors, model.anchor_lengths, model.triangles, model.vertex_triangle_start, model.vertex_triangles,
-                   model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
-                   model.self_collision, model.neighbours, model.neighbour_counts, model.thickness,
-                   model.self_friction, model.margin, model.friction, model.ground, model.ground_height,
-                   model.spheres, model.capsules, model.boxes,
-                   model.previous, model.triangle_forces, model.corrections, model.touched)
+        block = NEIGHBOUR_REFRESH if model.self_collision else model.substeps
+        for first in range(0, model.substeps, block):
+            substeps = min(block, model.substeps - first)
+            if model.self_collision:
+                lists.find(state.positions, _search_radius(model, state, substeps * h, speed_limit), chunks)
+            xpbd_frame(state.positions, state.velocities, state.wind, state.clock, h, substeps,
+                       math.exp(-model.linear_damping * h), speed_limit, chunks,
+                       model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.compliance,
+                       model.colour_starts, model.anchors, model.anchor_lengths, model.triangles,
+                       model.vertex_triangle_start, model.vertex_triangles,
+                       model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
+                       model.self_collision, lists.neighbours, lists.counts, model.thickness,
+                       model.self_friction, model.margin, model.friction, model.ground, model.ground_height,
+                       model.spheres, model.capsules, model.boxes,
+                       model.previous, model.triangle_forces, model.corrections, model.touched)
         return
+    if model.self_collision:
+        lists.find(state.positions, _search_radius(model, state, dt, math.inf), chunks)
     if model.integrator == "symplectic_euler":
         symplectic_springs_frame(state.positions, state.velocities, state.clock[0],
                                  integrators.coefficients(h, state.positions.dtype), model.substeps, state.work,
@@ -1080,7 +1114,7 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
                                  model.first_start, model.second_start, model.second, model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
                                  model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
                                  model.spring_forces, model.triangle_forces, model.self_collision,
-                                 model.neighbours, model.neighbour_counts, model.thickness, model.self_friction,
+                                 model.neighbour_lists.neighbours, model.neighbour_lists.counts, model.thickness, model.self_friction,
                                  model.margin, model.friction, model.ground, model.ground_height, model.spheres, model.capsules, model.boxes, model.previous, model.corrections,
                                  model.touched)
     else:
@@ -1104,7 +1138,7 @@ def generic_springs_frame(model: ClothModel, state: ClothState, h: float, chunks
     springs_frame(integrator.kernel(model.n_particles), spring_accelerations, args, state.positions,
                   state.velocities, state.clock[0], integrators.coefficients(h, state.positions.dtype),
                   model.substeps, state.work, state.count, chunks, model.inv_mass,
-                  model.self_collision, model.neighbours, model.neighbour_counts, model.thickness,
+                  model.self_collision, model.neighbour_lists.neighbours, model.neighbour_lists.counts, model.thickness,
                   model.self_friction, model.margin, model.friction, model.ground, model.ground_height,
                   model.spheres, model.capsules, model.boxes, model.previous, model.corrections,
                   model.touched)
