@@ -92,6 +92,10 @@ OBSTACLE_WEIGHT = 8
 #: MAX_STABILIZATION) until no particle overlap exceeds STABILIZATION_TOLERANCE r.
 STABILIZATION_TOLERANCE = 0.01
 MAX_STABILIZATION = 16
+#: ... and their serial work is capped at about this many sweeps over the particles: a tall
+#: pile's resting compression under its own weight (above 1% of r at the bottom of 25 layers)
+#: is left to the substeps instead of a serial pass over the whole pile every step.
+STABILIZATION_VISITS = 4
 #: Below this many active particles a step runs on one thread: a parallel launch costs more
 #: than the work.  Results do not depend on the thread count either way.
 PARALLEL_THRESHOLD = 1000
@@ -770,7 +774,8 @@ def _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, ra
                capsules, emitter_center, emitter_radius):
     """Post-stabilisation (as Box2D's position correction): remove every particle overlap deeper
     than STABILIZATION_TOLERANCE r / 2 by position-only Gauss-Seidel passes, without friction
-    (at most MAX_STABILIZATION passes); return the passes run.
+    (at most MAX_STABILIZATION passes, and no pass begun after the members visited add up to
+    STABILIZATION_VISITS n); return the passes run.
 
     Velocities stay as solved, so no kinetic energy is injected.  One parallel pass measures
     every overlap; only the particles with an overlap deeper than half the tolerance take part
@@ -795,8 +800,10 @@ def _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, ra
         depths[members[k]] = 0.0
     diameter2 = 4.0 * radius * radius
     passes = 0
-    while passes < MAX_STABILIZATION:
+    visits = 0
+    while passes < MAX_STABILIZATION and visits <= STABILIZATION_VISITS * n:
         passes += 1
+        visits += count
         moved = False
         k = 0
         while k < count:  # members joining during the pass are visited in the same pass
