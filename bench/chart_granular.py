@@ -1,8 +1,9 @@
 """Charts of the granular scene: docs/img/granular_scaling.png and granular_accuracy.png.
 
 * scaling: milliseconds per 1/60 s step (substeps included) against N for both contact models,
-  on a prefilled block shortly after release (every particle in contact).  Above 32,768
-  particles the radius shrinks as N^(-1/3) so the block still fits the thesis's box.
+  on a prefilled block 0.5 s after release (its jitter gaps closed, the particles in contact).  Above 32,768
+  particles the radius shrinks as N^(-1/3) so the block still fits the thesis's box (and "dem"
+  takes (0.05 m / r)^1.5 times more substeps, keeping omega h of its contacts).
 * accuracy: cost against error while substeps (and PBD iterations) are swept, one curve per
   model and integrator: the deepest overlap during a 600-particle pour (m), and the relative
   drift of the total energy of an elastic (e = 1), frictionless prefilled block over 1 s.
@@ -13,10 +14,12 @@ Run: ``NUMBA_NUM_THREADS=2 python -m bench.chart_granular [--quick]``
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -31,28 +34,42 @@ DEM_INTEGRATORS = ("ab2", "symplectic_euler", "velocity_verlet", "rk4")
 
 
 def step_ms(scene: Granular, steps: int) -> float:
-    """Mean wall-clock ms of ``steps`` steps after one warm-up step."""
+    """Median wall-clock ms of ``steps`` steps after one warm-up step (the median, because on a
+    shared machine a parallel step now and then waits ~100 ms for a descheduled thread)."""
     scene.step(FRAME)
-    start = time.perf_counter()
+    times = []
     for _ in range(steps):
+        start = time.perf_counter()
         scene.step(FRAME)
-    return (time.perf_counter() - start) / steps * 1e3
+        times.append(time.perf_counter() - start)
+    return float(np.median(times)) * 1e3
 
 
 def scaling(quick: bool) -> None:
     sizes = [1000, 2000, 4000] if quick else [1000, 2000, 4000, 8000, 16_000, 32_768, 65_536, 131_072]
     figure, axes = plt.subplots(figsize=(6.4, 4.4))
-    for model, work in (("pbd", 10_000 if quick else 20_000), ("dem", 4_000 if quick else 6_000)):
+    for model, work in (("pbd", 10_000 if quick else 40_000), ("dem", 4_000 if quick else 12_000)):
         times = []
         for n in tqdm(sizes, desc=f"scaling {model}"):
             radius = 0.05 * min(1.0, (32_768 / n) ** (1.0 / 3.0))
             steps = max(2, min(10, work // n))  # fewer steps at large N: the sweep ends in minutes
-            times.append(step_ms(Granular(n_particles=n, radius=radius, prefill=True, model=model), steps))
-        axes.loglog(sizes, times, "o-", label=f"{model} (substeps {Granular(model=model).model.substeps})")
+            # dem: keep omega h = sqrt(2 k / m) h of the default 0.05 m particles (m ~ r^3), or
+            # AB2 turns unstable on the lighter particles
+            substeps = None if model == "pbd" else math.ceil(50 * (0.05 / radius) ** 1.5 - 1e-9)
+            scene = Granular(n_particles=n, radius=radius, prefill=True, model=model, substeps=substeps)
+            try:
+                for _ in range(3 if quick else 30):  # 0.5 s: the block's gaps close, the contacts form
+                    scene.step(FRAME)
+                times.append(step_ms(scene, steps))
+            except SimulationDiverged as error:  # drawn as a gap in the curve, and said
+                tqdm.write(f"{model}, N = {n}: {error}")
+                times.append(float("nan"))
+        label = "pbd (8 substeps, 2 iterations)" if model == "pbd" else "dem, ab2 (50 substeps, 100 at 131k)"
+        axes.loglog(sizes, times, "o-", label=label)
     axes.axhline(1000.0 / 60.0, color="k", linestyle=":", label="60 steps/s")
     axes.set_xlabel("particles N")
     axes.set_ylabel("ms per 1/60 s step (substeps included)")
-    axes.set_title("Granular box: cost per step, prefilled block")
+    axes.set_title("Granular box: cost per step, prefilled block 0.5 s after release")
     axes.grid(True, which="both", alpha=0.3)
     axes.legend()
     figure.tight_layout()
