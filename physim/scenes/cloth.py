@@ -834,6 +834,18 @@ def _max_speed(v):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _overstretched_edge(x, pairs, rest_lengths, factor):
+    """The first constraint longer than ``factor`` times its rest length, or -1 (squared lengths: no root)."""
+    for k in range(pairs.shape[0]):
+        i, j = pairs[k, 0], pairs[k, 1]
+        dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+        limit = factor * rest_lengths[k]
+        if dx * dx + dy * dy + dz * dz > limit * limit:
+            return k
+    return -1
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _elastic_energy(x, pairs, rest_lengths, stiffness):
     energy = 0.0
     for k in range(pairs.shape[0]):
@@ -1356,9 +1368,11 @@ class Cloth(Scene):
         speed = _max_speed(self.state.velocities)
         if speed > MAX_SPEED:
             return f"a particle moves at {speed:.3g} m/s, above {MAX_SPEED:g} m/s"
-        strain = constraints.max_strain(self.state.positions, self.model.pairs, self.model.rest_lengths)
-        if strain > MAX_STRAIN:
-            return f"an edge is stretched {strain:.3g} times its rest length"
+        edge = _overstretched_edge(self.state.positions, self.model.pairs, self.model.rest_lengths, 1.0 + MAX_STRAIN)
+        if edge >= 0:
+            i, j = self.model.pairs[edge]
+            length = float(np.linalg.norm(self.state.positions[i] - self.state.positions[j]))
+            return f"an edge is stretched {length / self.model.rest_lengths[edge] - 1.0:.3g} times its rest length"
         return None
 
     def energy(self) -> dict[str, float]:
