@@ -53,8 +53,9 @@ def size_of(entry: dict) -> str:
 
 
 def milliseconds(entry: dict | None) -> float | None:
-    """Mean time of one benchmark round in ms."""
-    return None if entry is None else entry["stats"]["mean"] * 1e3
+    """Median time of one benchmark round in ms (the goals are checked on medians too: a stalled
+    round on a shared machine moves the mean, not the median)."""
+    return None if entry is None else entry["stats"]["median"] * 1e3
 
 
 def format_ms(value: float | None) -> str:
@@ -62,6 +63,13 @@ def format_ms(value: float | None) -> str:
     if value is None:
         return "-"
     return f"{value:.3g}"
+
+
+def compare(ratio: float, other: str) -> str:
+    """``ratio`` = other's time / physim's time, in words: "3.2x faster than X" or "1.3x slower than X"."""
+    if ratio >= 1.0:
+        return f"{ratio:.{0 if ratio >= 100 else 1}f}x faster than {other}"
+    return f"{1.0 / ratio:.1f}x slower than {other}"
 
 
 def build_report(one_thread: dict, two_threads: dict, machine: str, command: str) -> str:
@@ -83,7 +91,7 @@ def build_report(one_thread: dict, two_threads: dict, machine: str, command: str
         "",
         f"Machine: `{machine}` ({cpu}, {info.get('cpu', {}).get('count', '?')} logical CPUs, "
         f"Python {info.get('python_version', '?')}). Run at {two_threads.get('datetime', '?')}.",
-        "Times are the mean of the measured rounds in milliseconds; warm-up rounds (Numba "
+        "Times are the median of the measured rounds in milliseconds; warm-up rounds (Numba "
         "compilation) are excluded. \"2 threads\" and \"1 thread\" are separate runs with "
         "`NUMBA_NUM_THREADS` set; speed-up = 1-thread / 2-thread time.",
         "",
@@ -111,10 +119,10 @@ def build_report(one_thread: dict, two_threads: dict, machine: str, command: str
             if role == ROLE_PHYSIM and t2:
                 for reference in references:
                     if size_of(reference) == size_of(entry):
-                        against.append(f"{milliseconds(reference) / t2:.1f}x faster than {reference['name']}")
+                        against.append(compare(milliseconds(reference) / t2, reference["name"]))
                 thesis = extra.pop("thesis_ms", None)
                 if thesis:
-                    against.append(f"{thesis / t2:.0f}x faster than the thesis ({thesis:g} ms)")
+                    against.append(compare(thesis / t2, f"the thesis ({thesis:g} ms)"))
             else:
                 extra.pop("thesis_ms", None)
                 against.append(role)

@@ -60,7 +60,7 @@ def best_of(function, *args, repeats: int = 3) -> float:
 def test_ckdtree_pairs(benchmark, n):
     benchmark.group = f"broad phase pairs, N={n}"
     positions = cloud(n)
-    benchmark.extra_info.update(size=f"N={n}", pair_distance_m=PAIR_DISTANCE)
+    benchmark.extra_info.update(size=f"N={n}", role="peer", pair_distance_m=PAIR_DISTANCE)
     found = benchmark.pedantic(kdtree_pairs, args=(positions,), rounds=ROUNDS[n], warmup_rounds=1)
     assert len(found) > n // 2  # ~1.2 pairs per sphere at this packing fraction
     _kdtree_seconds[n] = benchmark.stats.stats.median

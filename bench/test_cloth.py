@@ -221,7 +221,8 @@ def test_warp_problem_peer(benchmark, peer, dim):
     frame()
     compile_seconds = time.perf_counter() - start
     print(f"\n{peer} cpu dim {dim}: first frame (compile) {compile_seconds:.3f} s")
-    benchmark.extra_info.update(size=f"{dim}x{dim}", substeps=WARP_SUBSTEPS, first_step_seconds=compile_seconds)
+    benchmark.extra_info.update(size=f"{dim}x{dim}", role="peer", substeps=WARP_SUBSTEPS,
+                                first_step_seconds=compile_seconds)
     benchmark.pedantic(frame, rounds=10 if QUICK else 60, iterations=1, warmup_rounds=1)
     _PEER_MS[(peer, dim)] = benchmark.stats.stats.median * 1e3
     print(f"{peer} cpu dim {dim}: median {_PEER_MS[(peer, dim)]:.3f} ms per frame")
