@@ -830,14 +830,6 @@ def _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, ra
     return passes
 
 
-@numba.njit(cache=True)
-def _largest(values, n):
-    """max(values[:n]) (0 for n = 0)."""
-    largest = 0.0
-    for i in range(n):
-        largest = max(largest, values[i])
-    return largest
-
 # ----------------------------------------------------------------------------------------------
 # DEM force law (linear spring-dashpot normal force, Coulomb-capped viscous tangential force)
 # ----------------------------------------------------------------------------------------------
