@@ -1,9 +1,6 @@
 """Cloth scene: statics, strain, self-collision, contacts, stability, determinism, checkpoints."""
 
 import math
-import os
-import subprocess
-import sys
 
 import numba
 import numpy as np
@@ -12,6 +9,8 @@ import pytest
 from physim import ConfigError, SimulationDiverged, grid
 from physim.scenes import Cloth
 from physim.scenes.cloth import KINDS
+
+from _threads import output_with_threads
 
 FRAME = 1.0 / 60.0
 
@@ -332,11 +331,8 @@ def test_same_bits_with_one_and_two_threads_self_collision_on():
 
     assert 64 * 64 >= PARALLEL_THRESHOLD  # the parallel kernels run
     digests = []
-    for threads in ("1", "2"):
-        environment = dict(os.environ, NUMBA_NUM_THREADS=threads)
-        result = subprocess.run([sys.executable, "-c", DIGEST_SCRIPT], env=environment, capture_output=True,
-                                text=True, check=True)
-        digests.append(result.stdout.strip())
+    for threads in (1, 2):
+        digests.append(output_with_threads(DIGEST_SCRIPT, threads).strip())
     assert digests[0] == digests[1] and len(digests[0]) == 64
 
 

@@ -1,9 +1,6 @@
 """Newton's cradle: k in k out, energy, momentum, collision laws, period, determinism, checkpoints."""
 
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -11,6 +8,8 @@ import pytest
 from physim import ConfigError, SimulationDiverged
 from physim.problems import Pendulum
 from physim.scenes.cradle import NewtonsCradle
+
+from _threads import output_with_threads
 
 FRAME = 1.0 / 60.0
 GRAVITY = 9.81
@@ -294,11 +293,8 @@ print(scene.state_digest(), int(scene.state.impacts[0]))
 
 def test_deterministic_across_threads_and_runs():
     digests = []
-    for threads in ("1", "2", "2"):
-        env = {**os.environ, "NUMBA_NUM_THREADS": threads}
-        result = subprocess.run([sys.executable, "-c", _DIGEST_SCRIPT], env=env, capture_output=True,
-                                text=True, check=True)
-        digests.append(result.stdout.split())
+    for threads in (1, 2, 2):
+        digests.append(output_with_threads(_DIGEST_SCRIPT, threads).split())
     assert digests[0] == digests[1] == digests[2]
     assert int(digests[0][1]) > 10  # the run had impacts to disagree about
 

@@ -9,9 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 import textwrap
 
 import numpy as np
@@ -20,6 +17,8 @@ import pytest
 from physim import ConfigError, SimulationDiverged
 from physim.grid import pairs
 from physim.scenes import Granular
+
+from _threads import output_with_threads
 
 DT = 1.0 / 60.0
 G = 9.81
@@ -246,10 +245,8 @@ DETERMINISM_SCRIPT = textwrap.dedent("""
 
 def test_same_seed_gives_bitwise_same_state_for_one_and_two_threads():
     results = []
-    for threads in ("1", "2"):
-        env = {**os.environ, "NUMBA_NUM_THREADS": threads}
-        output = subprocess.run([sys.executable, "-c", DETERMINISM_SCRIPT], env=env, check=True,
-                                capture_output=True, text=True).stdout
+    for threads in (1, 2):
+        output = output_with_threads(DETERMINISM_SCRIPT, threads)
         results.append(json.loads(output.strip().splitlines()[-1]))
     assert results[0] == results[1]
 

@@ -1,8 +1,5 @@
 """physim.grid: pairs() against brute force, the build, neighbour helpers, bad input, threads."""
 
-import os
-import subprocess
-import sys
 import textwrap
 
 import numba
@@ -13,6 +10,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from physim import ConfigError, grid
+
+from _threads import output_with_threads
 
 
 def brute_pairs(positions, radius):
@@ -248,10 +247,8 @@ def test_same_output_for_one_and_two_threads():
         print(hashlib.sha256(a.tobytes() + b.tobytes()).hexdigest(), len(a), len(b))
     """)
     digests = []
-    for threads in ("1", "2"):
-        env = dict(os.environ, NUMBA_NUM_THREADS=threads)
-        done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
-        digests.append(done.stdout.split())
+    for threads in (1, 2):
+        digests.append(output_with_threads(script, threads).split())
     assert digests[0] == digests[1]
     assert int(digests[0][1]) > 1000
 

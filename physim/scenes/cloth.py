@@ -745,26 +745,36 @@ def _contact_velocities(x, v, previous, touched, inverse_h):
     return moved
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _substep_contacts(x, v, previous, inv_mass, h, count, self_collision, neighbours, counts, thickness,
+                      self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes,
+                      corrections, touched, chunks):
+    """The contact passes after one springs-model integrator step: self-collision, then the colliders.
+
+    A particle a correction moved gets the velocity of its corrected displacement, and the
+    integrator's history restarts (``count[0] = 0``) so that multistep methods stay consistent.
+    (Inlined: as a called function it made the fused frame 1.6x slower.)
+    """
+    if self_collision:
+        separate(x, previous, inv_mass, neighbours, counts, thickness, self_friction, corrections, touched, chunks)
+    collide(x, previous, inv_mass, margin, friction, ground, ground_height, spheres, capsules, boxes, touched,
+            chunks)
+    if _contact_velocities(x, v, previous, touched, 1.0 / h) > 0:
+        count[0] = 0
+
+
 def _springs_frame(step, accel, args, x, v, t0, c, substeps, work, count, chunks, inv_mass,
                    self_collision, neighbours, counts, thickness, self_friction,
                    margin, friction, ground, ground_height, spheres, capsules, boxes,
                    previous, corrections, touched):
-    """``substeps`` integrator steps, each followed by the position corrections of the contacts.
-
-    A particle a correction moved gets the velocity of its corrected displacement, and the
-    integrator's history restarts (``count[0] = 0``) so that multistep methods stay consistent.
-    """
+    """``substeps`` integrator steps, each followed by the contact passes (:func:`_substep_contacts`)."""
     h = c[0]
     for n in range(substeps):
         _start_substep(x, previous, touched)
         step(accel, args, x, v, t0 + n * h, c, work, count)
-        if self_collision:
-            separate(x, previous, inv_mass, neighbours, counts, thickness, self_friction, corrections, touched,
-                     chunks)
-        collide(x, previous, inv_mass, margin, friction, ground, ground_height, spheres, capsules, boxes,
-                touched, chunks)
-        if _contact_velocities(x, v, previous, touched, 1.0 / h) > 0:
-            count[0] = 0
+        _substep_contacts(x, v, previous, inv_mass, h, count, self_collision, neighbours, counts, thickness,
+                          self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes,
+                          corrections, touched, chunks)
 
 
 # Not cached: it takes the integrator kernel as an argument (see physim.integrators).
@@ -804,13 +814,9 @@ def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, inv_mas
                         vertex_triangles, aero, chunks)
         count[0] += 1
         if contacts:
-            if self_collision:
-                separate(x, previous, inv_mass, neighbours, counts, thickness, self_friction, corrections, touched,
-                         chunks)
-            collide(x, previous, inv_mass, margin, friction, ground, ground_height, spheres, capsules, boxes,
-                    touched, chunks)
-            if _contact_velocities(x, v, previous, touched, 1.0 / h) > 0:
-                count[0] = 0
+            _substep_contacts(x, v, previous, inv_mass, h, count, self_collision, neighbours, counts, thickness,
+                              self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes,
+                              corrections, touched, chunks)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1135,12 +1141,13 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
                                  integrators.coefficients(h, state.positions.dtype), model.substeps, state.work,
                                  state.count, chunks, model.inv_mass, model.gravity, model.linear_damping,
                                  model.pairs, model.rest_lengths, model.stiffness, model.damping,
-                                 model.first_start, model.second_start, model.second, model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
+                                 model.first_start, model.second_start, model.second, model.triangles,
+                                 model.vertex_triangle_start, model.vertex_triangles, state.wind,
                                  model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
                                  model.spring_forces, model.triangle_forces, model.self_collision,
-                                 model.neighbour_lists.neighbours, model.neighbour_lists.counts, model.thickness, model.self_friction,
-                                 model.margin, model.friction, model.ground, model.ground_height, model.spheres, model.capsules, model.boxes, model.previous, model.corrections,
-                                 model.touched)
+                                 lists.neighbours, lists.counts, model.thickness, model.self_friction,
+                                 model.margin, model.friction, model.ground, model.ground_height, model.spheres,
+                                 model.capsules, model.boxes, model.previous, model.corrections, model.touched)
     else:
         generic_springs_frame(model, state, h, chunks)
     state.clock[0] += dt

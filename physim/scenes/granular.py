@@ -235,6 +235,8 @@ class Workspace:
         Verlet list: the candidates of particle i are ``neighbours[i, :neighbour_counts[i]]``.
     pair_lambda : (N, K) float64
         Normal correction of each candidate contact in the current substep (m).
+    obstacles : tuple
+        ``obstacle_args(model)``, built once rather than every step.
     obstacle_lambda : (N, 4) float64
         The same for the container, the two cylinders and the emitter.
     previous, pre_velocities : (N, 3) float64
@@ -263,6 +265,7 @@ class Workspace:
         self.grid = UniformGrid(cell, origin=model.box_min - 2.0 * cell, dims=dims)
         self.neighbour_counts = np.zeros(n, dtype=np.int64)
         self.resize(self.CAPACITY)
+        self.obstacles = obstacle_args(model)
         self.obstacle_lambda = np.zeros((n, N_OBSTACLES), dtype=np.float64)
         self.previous = np.zeros((n, 3), dtype=np.float64)
         self.pre_velocities = np.zeros((n, 3), dtype=np.float64)
@@ -419,11 +422,11 @@ def _near_obstacle(k, x, y, z, radius, box_min, box_max, capsules, emitter_cente
         dx, dy, dz = x - emitter_center[0], y - emitter_center[1], z - emitter_center[2]
         reach = emitter_radius + radius
         return dx * dx + dy * dy + dz * dz < reach * reach
-    c = k - 1
-    reach = capsules[7 * c + 6] + radius  # the capsule's bounding box grown by the particle radius
-    return (min(capsules[7 * c + 0], capsules[7 * c + 3]) - reach < x < max(capsules[7 * c + 0], capsules[7 * c + 3]) + reach
-            and min(capsules[7 * c + 1], capsules[7 * c + 4]) - reach < y < max(capsules[7 * c + 1], capsules[7 * c + 4]) + reach
-            and min(capsules[7 * c + 2], capsules[7 * c + 5]) - reach < z < max(capsules[7 * c + 2], capsules[7 * c + 5]) + reach)
+    c = 7 * (k - 1)  # the capsule's row (ax, ay, az, bx, by, bz, radius) in the flat tuple
+    reach = capsules[c + 6] + radius  # the capsule's bounding box grown by the particle radius
+    return (min(capsules[c], capsules[c + 3]) - reach < x < max(capsules[c], capsules[c + 3]) + reach
+            and min(capsules[c + 1], capsules[c + 4]) - reach < y < max(capsules[c + 1], capsules[c + 4]) + reach
+            and min(capsules[c + 2], capsules[c + 5]) - reach < z < max(capsules[c + 2], capsules[c + 5]) + reach)
 
 
 @numba.njit(cache=True, inline="always")
@@ -438,10 +441,10 @@ def _obstacle_contact(k, x, y, z, radius, box_min, box_max, capsules, emitter_ce
     elif k == _EMITTER:
         hit, normal, depth, _ = contact_sphere_sphere(center, radius, emitter_center, emitter_radius)
     else:
-        c = k - 1
+        c = 7 * (k - 1)
         hit, normal, depth, _ = contact_sphere_capsule(
-            center, radius, (capsules[7 * c + 0], capsules[7 * c + 1], capsules[7 * c + 2]),
-            (capsules[7 * c + 3], capsules[7 * c + 4], capsules[7 * c + 5]), capsules[7 * c + 6])
+            center, radius, (capsules[c], capsules[c + 1], capsules[c + 2]),
+            (capsules[c + 3], capsules[c + 4], capsules[c + 5]), capsules[c + 6])
     return hit, normal, depth
 
 
@@ -517,7 +520,10 @@ def _pair_contact(x, xi, j, radius, diameter2):
 
     The normal is (x_i - x_j) / |x_i - x_j| (+y for coincident centres, as
     physim.collide.contact_sphere_sphere), computed so that the pair (j, i) gets exactly the
-    negated normal and the same depth: the DEM forces are bitwise antisymmetric.
+    negated normal and the same depth: the DEM forces are bitwise antisymmetric.  It is written
+    out instead of calling contact_sphere_sphere because this is the innermost loop of every
+    pass: the squared distance rejects apart candidates before any square root, and the general
+    function's rescaling against under- and overflow is not needed for distances below 2 r.
     """
     rx, ry, rz = xi[0] - x[j, 0], xi[1] - x[j, 1], xi[2] - x[j, 2]
     distance2 = rx * rx + ry * ry + rz * rz
@@ -773,17 +779,17 @@ def _push_out_of_obstacles(x, i, radius, box_min, box_max, capsules, emitter_cen
 def _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, radius, box_min, box_max,
                capsules, emitter_center, emitter_radius):
     """Post-stabilisation (as Box2D's position correction): remove every particle overlap deeper
-    than STABILIZATION_TOLERANCE r / 2 by position-only Gauss-Seidel passes, without friction
+    than STABILIZATION_TOLERANCE r by position-only Gauss-Seidel passes, without friction
     (at most MAX_STABILIZATION passes, and no pass begun after the members visited add up to
     STABILIZATION_VISITS n); return the passes run.
 
     Velocities stay as solved, so no kinetic energy is injected.  One parallel pass measures
-    every overlap; only the particles with an overlap deeper than half the tolerance take part
+    every overlap; only the particles with an overlap deeper than the tolerance take part
     (``members``), joined by every particle they push, so a pass costs as much as the impacts
     that left overlaps, not the whole pile.  The passes run serially in member order (the same
     for any thread count), which lets Gauss-Seidel resolve each overlap at once: a pair moves
     apart by its whole depth, shared by mobility.  They stop at the first pass that moves
-    nothing, so every overlap is then verified to be at most half the tolerance.
+    nothing, so every overlap is then verified to be at most the tolerance.
     """
     _pair_depths(x, n, neighbours, neighbour_counts, radius, depths)
     tolerance = STABILIZATION_TOLERANCE * radius
@@ -1092,12 +1098,12 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
         return _pbd_substeps(x, v, n, w.positions_next, w.velocities_next, w.previous, w.pre_velocities,
                              w.mobility, w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts,
                              w.pair_lambda, state.reference_positions, model.gravity, model.radius,
-                             model.restitution, model.friction, model.static_friction, *obstacle_args(model),
+                             model.restitution, model.friction, model.static_friction, *w.obstacles,
                              h, model.iterations, first, model.substeps, half_skin, fresh)
     method = METHODS[model.integrator]
     args = (workspace.neighbours, workspace.neighbour_counts, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
             model.pair_damping, model.wall_damping, model.pair_tangential, model.wall_tangential,
-            model.friction, *obstacle_args(model))
+            model.friction, *workspace.obstacles)
     # The first K n rows of the flat history as (K, n, 3): contiguous, as the kernels need.  Its
     # layout changes when n does, which is harmless: every emission restarts the history.
     work = state.work.reshape(-1)[: state.work.shape[0] * n * 3].reshape(state.work.shape[0], n, 3)
