@@ -157,6 +157,32 @@ def test_prefilled_block_of_4000_comes_to_rest_and_stays():
     assert_at_rest(*settle(4000, 0.1, 5.0, 1.0))
 
 
+def test_sleeping_pile_stays_put_and_wakes_where_a_falling_particle_hits_it():
+    scene, _ = settle(800, 0.1, 4.0, 0.0)
+    state, r = scene.state, scene.model.radius
+    asleep = state.asleep.astype(bool)
+    assert asleep.mean() > 0.5, "most of the settled pile sleeps"
+    # Lift the highest particle 0.5 m straight up and let it fall back onto the sleeping pile.
+    top = int(np.argmax(scene.positions[:, 1]))
+    state.positions[top, 1] += 0.5
+    state.velocities[top] = 0.0
+    state.asleep[top] = 0
+    state.neighbours_valid[0] = 0
+    start = scene.positions.copy()
+    asleep[top] = False
+    slept_throughout = asleep.copy()
+    for _ in range(int(1.0 / DT)):
+        scene.step(DT)
+        slept_throughout &= state.asleep.astype(bool)
+        depths = deepest_penetrations(scene.positions, r)
+        assert max(depths.values()) <= 0.02 * r, f"penetration {depths}"
+    woken = asleep & ~slept_throughout
+    assert woken.sum() >= 3, "the particles it hit woke up"
+    assert np.abs(scene.positions[woken] - start[woken]).max() > 1e-4, "and moved"
+    assert np.array_equal(scene.positions[slept_throughout], start[slept_throughout]), "sleepers do not move"
+    assert scene.positions[top, 1] > start[top, 1] - 0.5 - r, "it landed on the pile, not through it"
+
+
 def angle_of_repose_degrees(x: np.ndarray) -> float:
     """Slope of the pile's surface: the top heights in rings around the centre, fitted linearly
     where the surface falls from 80% to 20% of its height."""

@@ -13,12 +13,21 @@ Geometry (the thesis's, SI units)::
 Every step runs one pipeline, all of it in Numba kernels::
 
     emit (counter-based jitter)            -> new particles on the emitter's lower half
+    list the awake particles ("pbd": sleepers are skipped by every pass)
     per substep h = dt / substeps:
+        "pbd": wake the sleepers a moving particle may touch in this substep
         neighbour list still valid?        -> else rebuild it from physim.grid (dense grid)
         "pbd": predict -> mobility -> Jacobi contact projection x iterations -> v = dx/h
                -> velocity pass -> rebound positions
         "dem": one step of a physim.integrators kernel with the spring-dashpot force law
     "pbd": Gauss-Seidel post-stabilisation of the overlaps an impact left (> 1% of r)
+    "pbd": sleep: particles still for 0.5 s fall asleep, sleepers next to a stirring one wake
+
+Why sleeping (as Box2D's, per particle).  A settled pile should cost nothing: a particle slower
+than SLEEP_SPEED and within SLEEP_DISTANCE of where it came to rest for SLEEP_SECONDS, touching
+only particles as still or asleep, stops taking part (immovable, zero velocity) until a moving
+particle may touch it or a touching one stirs.  Waking is serial in a fixed order, so the
+results stay independent of the thread count.
 
 Why a Verlet neighbour list.  Contacts are searched among the pairs closer than
 ``2 r + skin`` at the last rebuild (``neighbours`` (N, K), ``neighbour_counts``); the list stays
@@ -96,9 +105,16 @@ MAX_STABILIZATION = 16
 #: pile's resting compression under its own weight (above 1% of r at the bottom of 25 layers)
 #: is left to the substeps instead of a serial pass over the whole pile every step.
 STABILIZATION_VISITS = 4
-#: Below this many active particles a step runs on one thread: a parallel launch costs more
+#: Below this many awake particles a step runs on one thread: a parallel launch costs more
 #: than the work.  Results do not depend on the thread count either way.
 PARALLEL_THRESHOLD = 1000
+#: Sleeping ("pbd", as Box2D's): a particle slower than SLEEP_SPEED radii per second for
+#: SLEEP_SECONDS falls asleep (0.01 m/s, a kinetic energy of 6.5e-5 J at the default radius and
+#: density): it stops moving and acts as an immovable particle until a moving particle comes
+#: within reach of touching it in the coming substep, which wakes it.
+SLEEP_SPEED = 0.2
+SLEEP_DISTANCE = 0.01
+SLEEP_SECONDS = 0.5
 #: Obstacle contacts per particle: the container, the two cylinders, the emitter.
 _CONTAINER, _EMITTER = 0, 3
 N_OBSTACLES = 4
@@ -210,6 +226,12 @@ class GranularState:
         1 while the list built at ``reference_positions`` is usable.
     work : (K, N, 3) float64 and integrator_steps (1,) int64
         The DEM integrator's history (K = 0 for PBD).
+    asleep : (N,) int64
+        1 for a sleeping particle ("pbd"): it does not move until woken.
+    slow_seconds : (N,) float64
+        How long each awake particle has been still (s, ``_fall_asleep``).
+    rest_positions : (N, 3) float64
+        Where each particle's stillness began (m).
     """
 
     positions: np.ndarray
@@ -222,6 +244,9 @@ class GranularState:
     neighbours_valid: np.ndarray
     work: np.ndarray
     integrator_steps: np.ndarray
+    asleep: np.ndarray
+    slow_seconds: np.ndarray
+    rest_positions: np.ndarray
 
 
 class Workspace:
@@ -249,6 +274,13 @@ class Workspace:
         Deepest particle overlap of each particle in the last Jacobi pass (m).
     members : (N,) int64
         The particles taking part in the post-stabilisation.
+    awake : (N,) int64, awake_count : (1,) int64
+        The awake particles (ids ``awake[:awake_count[0]]``), which the "pbd" kernels loop over.
+    listed : (N,) int64, epoch : (1,) int64
+        ``listed[i] == epoch[0]`` when row i of the list is of the latest build: a rebuild scans
+        the awake particles only, a particle's row is scanned when it wakes.
+    fits : (1,) int64
+        0 when a woken particle has more candidates than ``neighbours`` has columns.
     built : bool
         The list matches ``state.reference_positions``.
     """
@@ -274,6 +306,11 @@ class Workspace:
         self.mobility = np.zeros(n, dtype=np.float64)
         self.members = np.zeros(n, dtype=np.int64)
         self.depths = np.zeros(n, dtype=np.float64)
+        self.awake = np.zeros(n, dtype=np.int64)
+        self.awake_count = np.zeros(1, dtype=np.int64)
+        self.listed = np.zeros(n, dtype=np.int64)
+        self.epoch = np.zeros(1, dtype=np.int64)
+        self.fits = np.ones(1, dtype=np.int64)
         self.built = False
 
     def resize(self, capacity: int) -> None:
@@ -347,41 +384,51 @@ def _emit(positions, velocities, active, debt, rate, dt, radius, mass, center, e
 # Neighbour list (Verlet list over the dense grid of physim.grid)
 # ----------------------------------------------------------------------------------------------
 
+@numba.njit(cache=True, inline="always")
+def _scan_row(i, x, y, z, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours,
+              counts):
+    """Write the candidates j != i closer than sqrt(cutoff2) to (x, y, z) into row i of
+    ``neighbours`` (in grid order, at most K) and their number into ``counts[i]`` (which may
+    exceed K)."""
+    capacity = neighbours.shape[1]
+    cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
+    found = 0
+    for row in range(DENSE_NEIGHBOUR_ROWS):
+        first, last = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
+        for slot in range(first, last):
+            dx = sorted_positions[slot, 0] - x
+            dy = sorted_positions[slot, 1] - y
+            dz = sorted_positions[slot, 2] - z
+            if dx * dx + dy * dy + dz * dz < cutoff2 and sorted_ids[slot] != i:
+                if found < capacity:
+                    neighbours[i, found] = sorted_ids[slot]
+                found += 1
+    counts[i] = found
+
+
 @numba.njit(parallel=True, cache=True)
 def _scan_neighbours(n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours,
-                     counts):
-    """Write the candidates j != i closer than sqrt(cutoff2) into row i of ``neighbours`` (N, K)
-    (in grid order, at most K) and their number into ``counts`` (which may exceed K), for the
-    particles i < n.
+                     counts, asleep, listed, epoch):
+    """Scan the rows of the awake particles i < n (``_scan_row``) and mark them ``listed``.
 
     The loop runs over the particles in cell order and reads the grid's cell-sorted copy of
     the positions, so the candidates of consecutive particles lie in the same cache lines.
     """
-    capacity = neighbours.shape[1]
     for slot_i in prange(sorted_ids.shape[0]):
         i = sorted_ids[slot_i]
-        if i >= n:
+        if i >= n or asleep[i]:
             continue
-        x, y, z = sorted_positions[slot_i, 0], sorted_positions[slot_i, 1], sorted_positions[slot_i, 2]
-        cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
-        found = 0
-        for row in range(DENSE_NEIGHBOUR_ROWS):
-            first, last = dense_neighbour_range(cx, cy, cz, row, dims, cell_start)
-            for slot in range(first, last):
-                dx = sorted_positions[slot, 0] - x
-                dy = sorted_positions[slot, 1] - y
-                dz = sorted_positions[slot, 2] - z
-                if slot != slot_i and dx * dx + dy * dy + dz * dz < cutoff2:
-                    if found < capacity:
-                        neighbours[i, found] = sorted_ids[slot]
-                    found += 1
-        counts[i] = found
+        _scan_row(i, sorted_positions[slot_i, 0], sorted_positions[slot_i, 1], sorted_positions[slot_i, 2],
+                  cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours, counts)
+        listed[i] = epoch
 
 
 @numba.njit(cache=True)
-def _needs_rebuild(x, v, reference, n, h, half_skin):
-    """True if a particle may move more than ``half_skin`` from its rebuild position this substep."""
-    for i in range(n):
+def _needs_rebuild(x, v, reference, awake, count, h, half_skin):
+    """True if an awake particle may move more than ``half_skin`` from its rebuild position this
+    substep (sleeping ones do not move)."""
+    for k in range(count):
+        i = awake[k]
         dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
         speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
         if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed > half_skin:
@@ -395,16 +442,19 @@ def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: W
     n = int(state.active[0])
     grid = workspace.grid.build(positions)
     cutoff2 = (2.0 * model.radius + model.skin) ** 2
-    _scan_neighbours(n, cutoff2, *grid.arrays, grid.sorted_positions, workspace.neighbours,
-                     workspace.neighbour_counts)
+    workspace.epoch[0] += 1
+    scan = (n, cutoff2, *grid.arrays, grid.sorted_positions)
+    _scan_neighbours(*scan, workspace.neighbours, workspace.neighbour_counts, state.asleep, workspace.listed,
+                     workspace.epoch[0])
     most = int(workspace.neighbour_counts[:n].max()) if n else 0
     if most > workspace.neighbours.shape[1]:  # rare growth: a denser pile than ever before
         workspace.resize(most)
-        _scan_neighbours(n, cutoff2, *grid.arrays, grid.sorted_positions, workspace.neighbours,
-                         workspace.neighbour_counts)
+        _scan_neighbours(*scan, workspace.neighbours, workspace.neighbour_counts, state.asleep,
+                         workspace.listed, workspace.epoch[0])
     if positions is not state.reference_positions:
         np.copyto(state.reference_positions, positions)
     state.neighbours_valid[0] = 1
+    workspace.fits[0] = 1
     workspace.built = True
 
 
@@ -467,26 +517,27 @@ def _obstacle_depths(x, n, radius, box_min, box_max, capsules, emitter_center, e
 # ----------------------------------------------------------------------------------------------
 
 @numba.njit(parallel=True, cache=True)
-def _predict(x, v, velocity_source, previous, pre_velocities, n, neighbour_counts, pair_lambda, obstacle_lambda,
-             gravity, h):
+def _predict(x, v, velocity_source, previous, pre_velocities, awake, count, neighbour_counts, pair_lambda,
+             obstacle_lambda, gravity, h):
     """v = v_source + h g; remember x and v; x += h v (symplectic Euler prediction); clear the
-    lambdas."""
+    lambdas (of the awake particles)."""
     capacity = pair_lambda.shape[1]
-    for i in prange(n):
-        for k in range(3):
-            velocity = velocity_source[i, k] + h * gravity[k]
-            v[i, k] = velocity
-            pre_velocities[i, k] = velocity
-            previous[i, k] = x[i, k]
-            x[i, k] += h * velocity
+    for k in prange(count):
+        i = awake[k]
+        for axis in range(3):
+            velocity = velocity_source[i, axis] + h * gravity[axis]
+            v[i, axis] = velocity
+            pre_velocities[i, axis] = velocity
+            previous[i, axis] = x[i, axis]
+            x[i, axis] += h * velocity
         for slot in range(min(neighbour_counts[i], capacity)):
             pair_lambda[i, slot] = 0.0
-        for k in range(N_OBSTACLES):
-            obstacle_lambda[i, k] = 0.0
+        for o in range(N_OBSTACLES):
+            obstacle_lambda[i, o] = 0.0
 
 
 @numba.njit(parallel=True, cache=True)
-def _count_contacts(x, n, neighbours, neighbour_counts, mobility, radius, box_min, box_max, capsules,
+def _count_contacts(x, awake, count, neighbours, neighbour_counts, mobility, radius, box_min, box_max, capsules,
                     emitter_center, emitter_radius):
     """The mobility (relative inverse mass) of every particle at the predicted positions:
     1 / (max(c, 1) + OBSTACLE_WEIGHT s) for c particle and s obstacle contacts.
@@ -494,10 +545,12 @@ def _count_contacts(x, n, neighbours, neighbour_counts, mobility, radius, box_mi
     Mass scaling for stacking (after Macklin et al. 2014, section 5.2): in a pair correction a
     particle held by many others or pressed against an obstacle acts heavier and moves less
     than a free one hitting it, like shock propagation, so one pass removes most of an impact's
-    overlap and the weight of a pile reaches the floor within a few passes.
+    overlap and the weight of a pile reaches the floor within a few passes.  Sleeping particles
+    keep mobility 0 (immovable, ``_fall_asleep``).
     """
     diameter2 = 4.0 * radius * radius
-    for i in prange(n):
+    for k in prange(count):
+        i = awake[k]
         contacts = 0
         for slot in range(neighbour_counts[i]):
             j = neighbours[i, slot]
@@ -505,10 +558,10 @@ def _count_contacts(x, n, neighbours, neighbour_counts, mobility, radius, box_mi
             if rx * rx + ry * ry + rz * rz < diameter2:
                 contacts += 1
         supports = 0
-        for k in range(N_OBSTACLES):
-            if _near_obstacle(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
+        for o in range(N_OBSTACLES):
+            if _near_obstacle(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
                               emitter_center, emitter_radius):
-                hit, _, _ = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                hit, _, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
                                               capsules, emitter_center, emitter_radius)
                 supports += hit
         mobility[i] = 1.0 / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
@@ -537,8 +590,8 @@ def _pair_contact(x, xi, j, radius, diameter2):
 
 
 @numba.njit(parallel=True, cache=True)
-def _project(x, x_next, previous, v, n, neighbours, neighbour_counts, pair_lambda, obstacle_lambda, mobility,
-             radius, static_friction, depths, box_min, box_max, capsules, emitter_center, emitter_radius,
+def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
+             mobility, radius, static_friction, depths, box_min, box_max, capsules, emitter_center, emitter_radius,
              inv_h, update_velocities):
     """One Jacobi pass from ``x`` into ``x_next``: each particle gathers its share of every
     overlap plus static friction (cancel the relative tangential displacement of the substep
@@ -546,7 +599,8 @@ def _project(x, x_next, previous, v, n, neighbours, neighbour_counts, pair_lambd
     same static friction.  ``depths`` gets each particle's deepest particle overlap in ``x`` (m);
     with ``update_velocities`` also v = (x_next - x_previous) / h."""
     diameter2 = 4.0 * radius * radius
-    for i in prange(n):
+    for k in prange(count):
+        i = awake[k]
         xi = (x[i, 0], x[i, 1], x[i, 2])
         mobility_i = mobility[i]
         sx = sy = sz = 0.0
@@ -578,18 +632,18 @@ def _project(x, x_next, previous, v, n, neighbours, neighbour_counts, pair_lambd
             found += 1
         scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
         px, py, pz = xi[0] + scale * sx, xi[1] + scale * sy, xi[2] + scale * sz
-        for k in range(N_OBSTACLES):
-            if not _near_obstacle(k, px, py, pz, radius, box_min, box_max, capsules, emitter_center,
+        for o in range(N_OBSTACLES):
+            if not _near_obstacle(o, px, py, pz, radius, box_min, box_max, capsules, emitter_center,
                                   emitter_radius):
                 continue
-            hit, normal, depth = _obstacle_contact(k, px, py, pz, radius, box_min, box_max, capsules,
+            hit, normal, depth = _obstacle_contact(o, px, py, pz, radius, box_min, box_max, capsules,
                                                    emitter_center, emitter_radius)
             if not hit:
                 continue
             nx, ny, nz = normal
             px, py, pz = px + depth * nx, py + depth * ny, pz + depth * nz
-            lam = obstacle_lambda[i, k] + depth
-            obstacle_lambda[i, k] = lam
+            lam = obstacle_lambda[i, o] + depth
+            obstacle_lambda[i, o] = lam
             ux, uy, uz = px - previous[i, 0], py - previous[i, 1], pz - previous[i, 2]
             un = ux * nx + uy * ny + uz * nz
             tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
@@ -624,9 +678,9 @@ def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitu
 
 
 @numba.njit(parallel=True, cache=True)
-def _solve_velocities(x, v, v_next, pre_velocities, n, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
-                      mobility, radius, h, restitution, friction, rest_speed, box_min, box_max, capsules,
-                      emitter_center, emitter_radius):
+def _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, neighbour_counts, pair_lambda,
+                      obstacle_lambda, mobility, radius, h, restitution, friction, rest_speed, box_min, box_max,
+                      capsules, emitter_center, emitter_radius):
     """Jacobi velocity pass from ``v`` into ``v_next`` over the contacts active in this substep.
 
     Both particles of a contact take the same shares as in the position pass, and the sum is
@@ -634,7 +688,8 @@ def _solve_velocities(x, v, v_next, pre_velocities, n, neighbours, neighbour_cou
     make a resting pile jitter); then every obstacle contact is applied exactly.
     """
     diameter2 = 4.0 * radius * radius
-    for i in prange(n):
+    for k in prange(count):
+        i = awake[k]
         xi = (x[i, 0], x[i, 1], x[i, 2])
         mobility_i = mobility[i]
         ax = ay = az = 0.0
@@ -659,11 +714,11 @@ def _solve_velocities(x, v, v_next, pre_velocities, n, neighbours, neighbour_cou
             found += 1
         scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
         wx, wy, wz = v[i, 0] + scale * ax, v[i, 1] + scale * ay, v[i, 2] + scale * az
-        for k in range(N_OBSTACLES):
-            lam = obstacle_lambda[i, k]
+        for o in range(N_OBSTACLES):
+            lam = obstacle_lambda[i, o]
             if lam <= 0.0:
                 continue
-            _, normal, _ = _obstacle_contact(k, xi[0], xi[1], xi[2], radius, box_min, box_max,
+            _, normal, _ = _obstacle_contact(o, xi[0], xi[1], xi[2], radius, box_min, box_max,
                                              capsules, emitter_center, emitter_radius)
             nx, ny, nz = normal
             pre_normal = pre_velocities[i, 0] * nx + pre_velocities[i, 1] * ny + pre_velocities[i, 2] * nz
@@ -674,18 +729,19 @@ def _solve_velocities(x, v, v_next, pre_velocities, n, neighbours, neighbour_cou
 
 
 @numba.njit(parallel=True, cache=True)
-def _rebound_positions(x, pre_velocities, n, obstacle_lambda, radius, restitution, rest_speed, box_min, box_max,
-                       capsules, emitter_center, emitter_radius):
+def _rebound_positions(x, pre_velocities, awake, count, obstacle_lambda, radius, restitution, rest_speed, box_min,
+                       box_max, capsules, emitter_center, emitter_radius):
     """Move every particle that bounced off an obstacle in this substep by e lambda along the
     normal: where it would be had it hit at the exact time of impact and left at e times its
     speed (a particle arriving at speed u, lambda = u h - gap deep, is e lambda out at the end
     of the substep).  Without it the rebound loses up to e u h of height per bounce."""
-    for i in prange(n):
-        for k in range(N_OBSTACLES):
-            lam = obstacle_lambda[i, k]
+    for k in prange(count):
+        i = awake[k]
+        for o in range(N_OBSTACLES):
+            lam = obstacle_lambda[i, o]
             if lam <= 0.0:
                 continue
-            _, normal, _ = _obstacle_contact(k, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+            _, normal, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
                                              capsules, emitter_center, emitter_radius)
             pre_normal = (pre_velocities[i, 0] * normal[0] + pre_velocities[i, 1] * normal[1]
                           + pre_velocities[i, 2] * normal[2])
@@ -695,64 +751,199 @@ def _rebound_positions(x, pre_velocities, n, obstacle_lambda, radius, restitutio
 
 
 @numba.njit(cache=True)
-def _copy_rows(source, target, n):
-    """target[:n] = source[:n] for (N, 3) arrays."""
-    for i in range(n):
-        for k in range(3):
-            target[i, k] = source[i, k]
+def _copy_rows(source, target, awake, count):
+    """target[i] = source[i] for the awake particles i of (N, 3) arrays."""
+    for k in range(count):
+        i = awake[k]
+        for axis in range(3):
+            target[i, axis] = source[i, axis]
+
+
+@numba.njit(cache=True, inline="always")
+def _rest(i, x, v, x_next, v_next, previous, pre_velocities, mobility):
+    """Make particle i rest in every buffer: zero velocities, x_next = x_previous = x, mobility 0."""
+    for axis in range(3):
+        v[i, axis] = 0.0
+        v_next[i, axis] = 0.0
+        pre_velocities[i, axis] = 0.0
+        x_next[i, axis] = x[i, axis]
+        previous[i, axis] = x[i, axis]
+    mobility[i] = 0.0
 
 
 @numba.njit(cache=True)
-def _pbd_substeps(x, v, n, x_next, v_next, previous, pre_velocities, mobility, depths, members,
-                  obstacle_lambda,
-                  neighbours, neighbour_counts, pair_lambda, reference, gravity, radius, restitution, friction,
-                  static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h,
-                  iterations, first, substeps, half_skin, fresh_list):
-    """Run substeps ``first..substeps-1``; return the first one that needs a new neighbour list.
+def _list_awake(x, v, x_next, v_next, previous, pre_velocities, mobility, n, asleep, awake, awake_count):
+    """List the awake particles (ascending ids) and rest the sleeping ones in every buffer (the
+    scratch buffers are not state: after a load or an undone step they hold other values)."""
+    count = 0
+    for i in range(n):
+        if asleep[i]:
+            _rest(i, x, v, x_next, v_next, previous, pre_velocities, mobility)
+        else:
+            awake[count] = i
+            count += 1
+    awake_count[0] = count
+    return count
 
-    The Jacobi passes alternate between ``x`` and ``x_next`` (the velocity pass writes
-    ``v_next``, which the next prediction reads); the results always end in ``x`` and ``v``.
+
+@numba.njit(cache=True, inline="always")
+def _wake_near(i, reach, x, awake, awake_count, asleep, slow_seconds, neighbours, neighbour_counts, listed, epoch,
+               reference, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions):
+    """Wake the sleeping candidates of particle i closer than ``reach`` (m): append them to
+    ``awake`` and give each its row of the list, scanned at its rebuild position as a full
+    rebuild would have.  Returns False if a woken row has more candidates than columns."""
+    fits = True
+    for slot in range(neighbour_counts[i]):
+        j = neighbours[i, slot]
+        if not asleep[j]:
+            continue
+        dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+        if dx * dx + dy * dy + dz * dz >= reach * reach:
+            continue
+        asleep[j] = 0
+        slow_seconds[j] = 0.0
+        awake[awake_count[0]] = j
+        awake_count[0] += 1
+        if listed[j] != epoch:
+            _scan_row(j, reference[j, 0], reference[j, 1], reference[j, 2], cutoff2, origin, inv_cell, dims,
+                      cell_start, sorted_ids, sorted_positions, neighbours, neighbour_counts)
+            listed[j] = epoch
+            fits = fits and neighbour_counts[j] <= neighbours.shape[1]
+    return fits
+
+
+@numba.njit(cache=True)
+def _wake(x, v, awake, awake_count, asleep, slow_seconds, neighbours, neighbour_counts, listed, epoch, reference,
+          cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions, radius, h, wake_speed2):
+    """Wake every sleeping particle a moving one (faster than the sleep speed) may touch in this
+    substep: closer than 2 r + 2 h |v|.  Serial, in the order of ``awake`` (the same for any
+    thread count); returns False if a woken particle's row needs more columns."""
+    fits = True
+    for k in range(awake_count[0]):
+        i = awake[k]
+        speed2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+        if speed2 > wake_speed2:
+            fits &= _wake_near(i, 2.0 * radius + 2.0 * h * math.sqrt(speed2), x, awake, awake_count, asleep,
+                               slow_seconds, neighbours, neighbour_counts, listed, epoch, reference, cutoff2, origin,
+                               inv_cell, dims, cell_start, sorted_ids, sorted_positions)
+    return fits
+
+
+@numba.njit(cache=True)
+def _fall_asleep(x, v, x_next, v_next, previous, pre_velocities, mobility, awake, awake_count, asleep, slow_seconds,
+                 rest_positions, neighbours, neighbour_counts, listed, epoch, reference, cutoff2, origin, inv_cell,
+                 dims, cell_start, sorted_ids, sorted_positions, radius, dt, sleep_speed2, sleep_distance,
+                 sleep_seconds):
+    """End of a step: count how long each awake particle has been still, put the long-still ones
+    to sleep, wake the sleepers next to those that stirred; returns False if a woken row needs
+    more columns.
+
+    Still: slower than the sleep speed and within ``sleep_distance`` (m) of where its stillness
+    began (``rest_positions``), so a slow creep does not count.  A particle that was not still
+    wakes every sleeper it touches (closer than 2 r + 2 sleep_distance): a support that creeps
+    away wakes what it held, as a Box2D island wakes as a whole.  A particle still for
+    ``sleep_seconds`` falls asleep if every awake particle it touches is still as long (a local
+    island: no sleeper is left touching a moving particle).
+    """
+    count = awake_count[0]
+    touching = 2.0 * radius + 2.0 * sleep_distance
+    fits = True
+    for k in range(count):
+        i = awake[k]
+        dx = x[i, 0] - rest_positions[i, 0]
+        dy = x[i, 1] - rest_positions[i, 1]
+        dz = x[i, 2] - rest_positions[i, 2]
+        if (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2] < sleep_speed2
+                and dx * dx + dy * dy + dz * dz < sleep_distance * sleep_distance):
+            slow_seconds[i] += dt
+        else:
+            slow_seconds[i] = 0.0
+            for axis in range(3):
+                rest_positions[i, axis] = x[i, axis]
+            fits &= _wake_near(i, touching, x, awake, awake_count, asleep, slow_seconds, neighbours,
+                               neighbour_counts, listed, epoch, reference, cutoff2, origin, inv_cell, dims,
+                               cell_start, sorted_ids, sorted_positions)
+    for k in range(count):
+        i = awake[k]
+        if slow_seconds[i] < sleep_seconds:
+            continue
+        still = True
+        for slot in range(neighbour_counts[i]):
+            j = neighbours[i, slot]
+            if asleep[j] or slow_seconds[j] >= sleep_seconds:
+                continue
+            dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+            if dx * dx + dy * dy + dz * dz < touching * touching:
+                still = False
+                break
+        if still:
+            asleep[i] = 1
+            _rest(i, x, v, x_next, v_next, previous, pre_velocities, mobility)
+    return fits
+
+
+@numba.njit(cache=True)
+def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, members, obstacle_lambda,
+                  neighbours, neighbour_counts, pair_lambda, reference, awake, awake_count, asleep, slow_seconds,
+                  listed, epoch, fits, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
+                  gravity, radius, restitution, friction, static_friction, box_min, box_max, capsules,
+                  emitter_center, emitter_radius, h, iterations, first, substeps, half_skin, fresh_list,
+                  sleep_speed2):
+    """Run substeps ``first..substeps-1`` over the awake particles; return the first one that
+    needs a new neighbour list (``fits[0]`` = 0 when it needs wider rows).
+
+    Each substep first wakes the sleeping particles a moving one may touch (``_wake``).  The
+    Jacobi passes alternate between ``x`` and ``x_next`` (the velocity pass writes ``v_next``,
+    which the next prediction reads); the results always end in ``x`` and ``v``.
     """
     g = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
     rest_speed = 2.0 * g * h
     pending = False  # the latest velocities are in v_next
     for s in range(first, substeps):
         velocity = v_next if pending else v
-        if not (fresh_list and s == first) and _needs_rebuild(x, velocity, reference, n, h, half_skin):
+        if not _wake(x, velocity, awake, awake_count, asleep, slow_seconds, neighbours, neighbour_counts, listed,
+                     epoch, reference, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
+                     radius, h, sleep_speed2):
+            fits[0] = 0
+        count = awake_count[0]
+        if fits[0] == 0 or (not (fresh_list and s == first)
+                            and _needs_rebuild(x, velocity, reference, awake, count, h, half_skin)):
             if pending:
-                _copy_rows(v_next, v, n)
+                _copy_rows(v_next, v, awake, count)
             return s
-        _predict(x, v, velocity, previous, pre_velocities, n, neighbour_counts, pair_lambda, obstacle_lambda,
-                 gravity, h)
-        _count_contacts(x, n, neighbours, neighbour_counts, mobility, radius, box_min, box_max, capsules,
+        _predict(x, v, velocity, previous, pre_velocities, awake, count, neighbour_counts, pair_lambda,
+                 obstacle_lambda, gravity, h)
+        _count_contacts(x, awake, count, neighbours, neighbour_counts, mobility, radius, box_min, box_max, capsules,
                         emitter_center, emitter_radius)
         source, target = x, x_next
         for iteration in range(iterations):
-            _project(source, target, previous, v, n, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
-                     mobility, radius, static_friction, depths, box_min, box_max, capsules, emitter_center,
-                     emitter_radius, 1.0 / h, iteration == iterations - 1)
+            _project(source, target, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda,
+                     obstacle_lambda, mobility, radius, static_friction, depths, box_min, box_max, capsules,
+                     emitter_center, emitter_radius, 1.0 / h, iteration == iterations - 1)
             source, target = target, source
         if iterations % 2 == 1:
-            _copy_rows(x_next, x, n)
-        _solve_velocities(x, v, v_next, pre_velocities, n, neighbours, neighbour_counts, pair_lambda,
+            _copy_rows(x_next, x, awake, count)
+        _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, neighbour_counts, pair_lambda,
                           obstacle_lambda, mobility, radius, h, restitution, friction, rest_speed, box_min,
                           box_max, capsules, emitter_center, emitter_radius)
         if restitution > 0.0:
-            _rebound_positions(x, pre_velocities, n, obstacle_lambda, radius, restitution, rest_speed, box_min,
-                               box_max, capsules, emitter_center, emitter_radius)
+            _rebound_positions(x, pre_velocities, awake, count, obstacle_lambda, radius, restitution, rest_speed,
+                               box_min, box_max, capsules, emitter_center, emitter_radius)
         pending = True
+    count = awake_count[0]
     if pending:
-        _copy_rows(v_next, v, n)
-    _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, radius, box_min, box_max,
-               capsules, emitter_center, emitter_radius)
+        _copy_rows(v_next, v, awake, count)
+    _stabilize(x, awake, count, asleep, depths, members, neighbours, neighbour_counts, mobility, radius, box_min,
+               box_max, capsules, emitter_center, emitter_radius)
     return substeps
 
 
 @numba.njit(parallel=True, cache=True)
-def _pair_depths(x, n, neighbours, neighbour_counts, radius, depths):
-    """Deepest particle overlap of every particle (m, 0 if none): depths (n,)."""
+def _pair_depths(x, awake, count, neighbours, neighbour_counts, radius, depths):
+    """Deepest particle overlap of every awake particle (m, 0 if none) into ``depths``."""
     diameter2 = 4.0 * radius * radius
-    for i in prange(n):
+    for k in prange(count):
+        i = awake[k]
         xi = (x[i, 0], x[i, 1], x[i, 2])
         deepest = 0.0
         for slot in range(neighbour_counts[i]):
@@ -776,43 +967,46 @@ def _push_out_of_obstacles(x, i, radius, box_min, box_max, capsules, emitter_cen
 
 
 @numba.njit(cache=True)
-def _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, radius, box_min, box_max,
-               capsules, emitter_center, emitter_radius):
+def _stabilize(x, awake, count, asleep, depths, members, neighbours, neighbour_counts, mobility, radius, box_min,
+               box_max, capsules, emitter_center, emitter_radius):
     """Post-stabilisation (as Box2D's position correction): remove every particle overlap deeper
     than STABILIZATION_TOLERANCE r by position-only Gauss-Seidel passes, without friction
     (at most MAX_STABILIZATION passes, and no pass begun after the members visited add up to
-    STABILIZATION_VISITS n); return the passes run.
+    STABILIZATION_VISITS times the awake particles); return the passes run.
 
     Velocities stay as solved, so no kinetic energy is injected.  One parallel pass measures
-    every overlap; only the particles with an overlap deeper than the tolerance take part
-    (``members``), joined by every particle they push, so a pass costs as much as the impacts
-    that left overlaps, not the whole pile.  The passes run serially in member order (the same
-    for any thread count), which lets Gauss-Seidel resolve each overlap at once: a pair moves
-    apart by its whole depth, shared by mobility.  They stop at the first pass that moves
-    nothing, so every overlap is then verified to be at most the tolerance.
+    every awake particle's overlaps; only the particles with an overlap deeper than the
+    tolerance take part (``members``), joined by every awake particle they push, so a pass costs
+    as much as the impacts that left overlaps, not the whole pile.  A sleeping particle is
+    immovable here too (mobility 0: the awake one moves by the whole depth).  The passes run
+    serially in member order (the same for any thread count), which lets Gauss-Seidel resolve
+    each overlap at once: a pair moves apart by its whole depth, shared by mobility.  They stop
+    at the first pass that moves nothing, so every overlap is then verified to be at most the
+    tolerance.
     """
-    _pair_depths(x, n, neighbours, neighbour_counts, radius, depths)
+    _pair_depths(x, awake, count, neighbours, neighbour_counts, radius, depths)
     tolerance = STABILIZATION_TOLERANCE * radius
-    count = 0
-    for i in range(n):
-        if depths[i] > tolerance:
-            members[count] = i
-            count += 1
-    if count == 0:
-        return 0
-    for i in range(n):
-        depths[i] = -1.0  # marks non-members from now on
+    members_count = 0
     for k in range(count):
+        i = awake[k]
+        if depths[i] > tolerance:
+            members[members_count] = i
+            members_count += 1
+    if members_count == 0:
+        return 0
+    for k in range(count):
+        depths[awake[k]] = -1.0  # marks non-members from now on
+    for k in range(members_count):
         depths[members[k]] = 0.0
     diameter2 = 4.0 * radius * radius
     passes = 0
     visits = 0
-    while passes < MAX_STABILIZATION and visits <= STABILIZATION_VISITS * n:
+    while passes < MAX_STABILIZATION and visits <= STABILIZATION_VISITS * count:
         passes += 1
-        visits += count
+        visits += members_count
         moved = False
         k = 0
-        while k < count:  # members joining during the pass are visited in the same pass
+        while k < members_count:  # members joining during the pass are visited in the same pass
             i = members[k]
             k += 1
             for slot in range(neighbour_counts[i]):
@@ -825,11 +1019,13 @@ def _stabilize(x, n, depths, members, neighbours, neighbour_counts, mobility, ra
                 for axis in range(3):
                     x[i, axis] += share * depth * normal[axis]
                     x[j, axis] -= (1.0 - share) * depth * normal[axis]
+                if asleep[j]:
+                    continue
                 _push_out_of_obstacles(x, j, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
                 if depths[j] < 0.0:
                     depths[j] = 0.0
-                    members[count] = j
-                    count += 1
+                    members[members_count] = j
+                    members_count += 1
             _push_out_of_obstacles(x, i, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
         if not moved:
             break
@@ -901,15 +1097,16 @@ def dem_accelerations(x, v, t, out, neighbours, neighbour_counts, radius, inv_ma
 
 
 @numba.njit
-def _dem_substeps(kernel, accel, args, x, v, c, work, integrator_steps, reference, h, first, substeps,
+def _dem_substeps(kernel, accel, args, x, v, c, work, integrator_steps, reference, awake, h, first, substeps,
                   half_skin, fresh_list):
     """Run integrator substeps ``first..substeps-1``; return the first needing a new list.
 
-    Not cached: it takes the integrator kernel as an argument (see physim.integrators).
+    Not cached: it takes the integrator kernel as an argument (see physim.integrators).  No
+    particle sleeps in "dem" (``awake`` lists all of them).
     """
     n = x.shape[0]
     for s in range(first, substeps):
-        if not (fresh_list and s == first) and _needs_rebuild(x, v, reference, n, h, half_skin):
+        if not (fresh_list and s == first) and _needs_rebuild(x, v, reference, awake, n, h, half_skin):
             return s
         kernel(accel, args, x, v, 0.0, c, work, integrator_steps)
     return substeps
@@ -1074,41 +1271,57 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
         state.neighbours_valid[0] = 0
         state.integrator_steps[0] = 0  # the multistep history restarts (new particles have none)
     n = int(state.active[0])
-    if n == 0:
+    w = workspace
+    count = _list_awake(state.positions, state.velocities, w.positions_next, w.velocities_next, w.previous,
+                        w.pre_velocities, w.mobility, n, state.asleep, w.awake, w.awake_count)
+    if count == 0:
         return
     half_skin = 0.5 * model.skin
     done = 0
-    with threads_for(n, PARALLEL_THRESHOLD):  # small scenes: one thread, see PARALLEL_THRESHOLD
+    with threads_for(count, PARALLEL_THRESHOLD):  # few awake: one thread, see PARALLEL_THRESHOLD
         while done < model.substeps:
             fresh = False
             if state.neighbours_valid[0] == 0:
                 _rebuild_neighbours(model, state, workspace, state.positions)
                 fresh = True  # the first substep runs on it even if a particle is faster than skin/2h
-            elif not workspace.built:  # after a load: the same list the uninterrupted run has
+            elif not workspace.built or not workspace.fits[0]:
+                # after a load, or to widen the rows: the same list the uninterrupted run has
                 _rebuild_neighbours(model, state, workspace, state.reference_positions)
             done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
-            if done < model.substeps:
+            if done < model.substeps and workspace.fits[0]:
                 state.neighbours_valid[0] = 0
+        if model.contact_model == "pbd":
+            grid = w.grid
+            w.fits[0] = _fall_asleep(
+                state.positions, state.velocities, w.positions_next, w.velocities_next, w.previous,
+                w.pre_velocities, w.mobility, w.awake, w.awake_count, state.asleep, state.slow_seconds,
+                state.rest_positions, w.neighbours, w.neighbour_counts, w.listed, w.epoch[0],
+                state.reference_positions, (2.0 * model.radius + model.skin) ** 2, *grid.arrays,
+                grid.sorted_positions, model.radius, dt, (SLEEP_SPEED * model.radius) ** 2,
+                SLEEP_DISTANCE * model.radius, SLEEP_SECONDS)
 
 
 def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int:
     x, v = state.positions, state.velocities
+    w = workspace
     if model.contact_model == "pbd":
-        w = workspace
-        return _pbd_substeps(x, v, n, w.positions_next, w.velocities_next, w.previous, w.pre_velocities,
-                             w.mobility, w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts,
-                             w.pair_lambda, state.reference_positions, model.gravity, model.radius,
-                             model.restitution, model.friction, model.static_friction, *w.obstacles,
-                             h, model.iterations, first, model.substeps, half_skin, fresh)
+        grid = w.grid
+        return _pbd_substeps(x, v, w.positions_next, w.velocities_next, w.previous, w.pre_velocities, w.mobility,
+                             w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts, w.pair_lambda,
+                             state.reference_positions, w.awake, w.awake_count, state.asleep, state.slow_seconds,
+                             w.listed, w.epoch[0], w.fits, (2.0 * model.radius + model.skin) ** 2, *grid.arrays,
+                             grid.sorted_positions, model.gravity, model.radius, model.restitution, model.friction,
+                             model.static_friction, *w.obstacles, h, model.iterations, first, model.substeps,
+                             half_skin, fresh, (SLEEP_SPEED * model.radius) ** 2)
     method = METHODS[model.integrator]
-    args = (workspace.neighbours, workspace.neighbour_counts, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
+    args = (w.neighbours, w.neighbour_counts, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
             model.pair_damping, model.wall_damping, model.pair_tangential, model.wall_tangential,
-            model.friction, *workspace.obstacles)
+            model.friction, *w.obstacles)
     # The first K n rows of the flat history as (K, n, 3): contiguous, as the kernels need.  Its
     # layout changes when n does, which is harmless: every emission restarts the history.
     work = state.work.reshape(-1)[: state.work.shape[0] * n * 3].reshape(state.work.shape[0], n, 3)
     return _dem_substeps(method.kernel(n), dem_accelerations, args, x[:n], v[:n], coefficients(h, x.dtype),
-                         work, state.integrator_steps, state.reference_positions, h, first,
+                         work, state.integrator_steps, state.reference_positions, w.awake, h, first,
                          model.substeps, half_skin, fresh)
 
 
@@ -1211,7 +1424,8 @@ class Granular(Scene):
             positions=positions, velocities=np.zeros((n, 3)), active=np.array([active], dtype=np.int64),
             emitter_rate=np.array([self._initial_rate]), emitter_debt=np.zeros(1), energy_budget=np.zeros(1),
             reference_positions=positions.copy(), neighbours_valid=np.zeros(1, dtype=np.int64),
-            work=np.zeros((work_arrays, n, 3)), integrator_steps=np.zeros(1, dtype=np.int64))
+            work=np.zeros((work_arrays, n, 3)), integrator_steps=np.zeros(1, dtype=np.int64),
+            asleep=np.zeros(n, dtype=np.int64), slow_seconds=np.zeros(n), rest_positions=positions.copy())
         kinetic, potential = _energies(state.positions, state.velocities, active, m.mass, m.gravity,
                                        m.potential_offset)
         state.energy_budget[0] = kinetic + potential
@@ -1322,6 +1536,9 @@ class Granular(Scene):
         state.work[:] = 0.0
         state.integrator_steps[0] = 0
         state.neighbours_valid[0] = 0
+        state.asleep[:] = 0
+        state.slow_seconds[:] = 0.0
+        state.rest_positions[:] = state.positions
         kinetic, potential = _energies(state.positions, state.velocities, n, m.mass, m.gravity,
                                        m.potential_offset)
         state.energy_budget[0] = kinetic + potential
