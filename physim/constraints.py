@@ -28,9 +28,8 @@ the writes inside a colour cannot change the result, so the solve gives the same
 thread count.  A cloth grid needs 12 colours (each particle has 12 constraints), the least
 possible.
 
-Forces along the same topology (the "springs" model of the cloth scene) gather per particle
-through :func:`incidence` instead: each particle sums the forces of its own constraints (those
-it starts, a contiguous range, then those it ends).
+Forces along the same topology (the "springs" model of the cloth scene) run in particle order
+instead, over the constraints each particle starts (:func:`incidence`).
 """
 
 from __future__ import annotations
@@ -219,31 +218,20 @@ def solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h
             _project_range(start, end, x, inv_mass, pairs, rest_lengths, compliance, inverse_h2)
 
 
-def incidence(pairs: np.ndarray, n_particles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Constraints of each particle in compressed rows, for per-particle gathers.
-
-    ``pairs`` must be sorted by their first particle, so that the constraints whose first end is
-    particle i form the contiguous range ``first_start[i]:first_start[i+1]`` and a gather reads
-    them in memory order.
+def incidence(pairs: np.ndarray, n_particles: int) -> np.ndarray:
+    """Where each particle's constraints start, for constraints sorted by their first particle.
 
     Returns
     -------
     first_start : ndarray (N+1,) int64
         Constraints ``first_start[i]:first_start[i+1]`` have ``pairs[k, 0] == i``.
-    second_start : ndarray (N+1,) int64
-        Particle i's entries of ``second`` are ``second_start[i]:second_start[i+1]``.
-    second : ndarray (M,) int64
-        Constraints with ``pairs[k, 1] == i``, ascending per particle.
     """
     pairs = np.ascontiguousarray(pairs, dtype=np.int64)
     if np.any(np.diff(pairs[:, 0]) < 0):
         raise ConfigError("incidence needs pairs sorted by their first particle")
     first_start = np.zeros(n_particles + 1, dtype=np.int64)
     np.cumsum(np.bincount(pairs[:, 0], minlength=n_particles), out=first_start[1:])
-    second_start = np.zeros(n_particles + 1, dtype=np.int64)
-    np.cumsum(np.bincount(pairs[:, 1], minlength=n_particles), out=second_start[1:])
-    second = np.argsort(pairs[:, 1], kind="stable").astype(np.int64)
-    return first_start, second_start, second
+    return first_start
 
 
 @numba.njit(cache=True, error_model="numpy")

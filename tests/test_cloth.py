@@ -336,11 +336,12 @@ def test_same_bits_with_one_and_two_threads_self_collision_on():
     assert digests[0] == digests[1] and len(digests[0]) == 64
 
 
-def test_fused_symplectic_springs_frame_gives_the_bits_of_the_generic_integrator_path():
+@pytest.mark.parametrize("substeps", [16, 15])  # odd: the state ends in the spare arrays and is copied back
+def test_fused_symplectic_springs_frame_gives_the_bits_of_the_generic_integrator_path(substeps):
     from physim.scenes.cloth import PARALLEL_THRESHOLD, generic_springs_frame
 
     kwargs = dict(nx=64, ny=64, spacing=0.05, areal_density=40.0, model="springs", integrator="symplectic_euler",
-                  substeps=16, layout="sheet", pinned="corners", sheet_height=0.4, wind=[3.0, -2.0, 1.0],
+                  substeps=substeps, layout="sheet", pinned="corners", sheet_height=0.4, wind=[3.0, -2.0, 1.0],
                   colliders=[{"type": "sphere", "center": [0.3, 0.1, 0.0], "radius": 0.2}])
     fused, generic = Cloth(**kwargs), Cloth(**kwargs)
     assert fused.model.n_particles >= PARALLEL_THRESHOLD
@@ -350,7 +351,7 @@ def test_fused_symplectic_springs_frame_gives_the_bits_of_the_generic_integrator
             numba.set_num_threads(1)
             fused.step(FRAME)  # one thread, fused kernel
             numba.set_num_threads(threads)
-            generic_springs_frame(generic.model, generic.state, FRAME / 16, threads)  # all threads, generic kernels
+            generic_springs_frame(generic.model, generic.state, FRAME / substeps, threads)  # all threads, generic kernels
             generic.state.clock[0] += FRAME
     finally:
         numba.set_num_threads(threads)

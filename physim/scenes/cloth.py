@@ -602,127 +602,128 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, chunks,
 # Springs model
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, error_model="numpy")
-def _spring_forces_range(start, end, x, v, pairs, rest_lengths, stiffness, damping, out):
-    for k in range(start, end):
-        i, j = pairs[k, 0], pairs[k, 1]
-        dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
-        length = math.sqrt(dx * dx + dy * dy + dz * dz)
-        inverse = 1.0 / length if length > 0.0 else 0.0  # a select, not a branch: 1.3x faster
-        dx, dy, dz = dx * inverse, dy * inverse, dz * inverse
-        rate = dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1]) + dz * (v[i, 2] - v[j, 2])
-        # Hooke plus dashpot along the spring; acts -f on i and +f on j
-        f = stiffness[k] * (length - rest_lengths[k]) + damping[k] * rate
-        out[k, 0] = f * dx
-        out[k, 1] = f * dy
-        out[k, 2] = f * dz
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _spring_force(xi, yi, zi, ui, vi, wi, j, x, v, rest_length, stiffness, damping):
+    """Force (N) on particle j of a spring (``rest_length`` m, N/m, N s/m) from a particle at
+    (xi, yi, zi) moving at (ui, vi, wi); that particle receives the opposite."""
+    dx, dy, dz = xi - x[j, 0], yi - x[j, 1], zi - x[j, 2]
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    inverse = 1.0 / length if length > 0.0 else 0.0  # a select, not a branch: 1.3x faster
+    dx, dy, dz = dx * inverse, dy * inverse, dz * inverse
+    rate = dx * (ui - v[j, 0]) + dy * (vi - v[j, 1]) + dz * (wi - v[j, 2])
+    f = stiffness * (length - rest_length) + damping * rate  # Hooke plus dashpot
+    return f * dx, f * dy, f * dz
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _spring_accelerations_range(start, end, x, v, out, h, integrate, contacts, previous, touched, inv_mass, gravity,
-                                linear_damping, first_start, second_start, second, spring_forces, triangle_forces,
-                                vertex_triangle_start, vertex_triangles, aero):
-    """Accelerations ``out[start:end]``; with ``integrate`` also a symplectic Euler step of ``h`` s.
+def _springs_range(start, end, x, v, acceleration, h, integrate, x_next, v_next, touched, inv_mass, gravity,
+                   linear_damping, pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach, totals,
+                   aero, triangle_forces, vertex_triangle_start, vertex_triangles):
+    """Accelerations of particles ``start:end``; with ``integrate`` also their symplectic Euler step.
 
-    The step is the arithmetic of ``physim.integrators``' symplectic Euler kernel, component by
-    component; with ``contacts`` it first keeps the positions in ``previous`` and clears ``touched``.
+    One pass in particle order over the springs, each starting at its lower-index particle: a
+    spring's force is added to both ends' totals (N, 3) at once, so it is computed once and never
+    stored.  A particle's springs to lower indices were all met before it, so its total is
+    complete as soon as its own springs are done, and it is stepped right away.  Only the
+    particles ``start:end`` are written; the springs reaching in from the ``reach`` particles
+    before ``start`` are computed here too (and those leaving past ``end`` by the next part), so
+    no two parallel parts write one place.  Every total sums the triangles' shares, then the
+    springs in index order, whatever the parts, so the result does not depend on the thread
+    count.  The step writes ``x_next``/``v_next``: another part still reads ``x``/``v``.  It is
+    the arithmetic of ``physim.integrators``' symplectic Euler kernel, component by component.
     """
     for i in range(start, end):
-        w = inv_mass[i]
-        ax, ay, az = 0.0, 0.0, 0.0
-        if w != 0.0:
-            fx, fy, fz = 0.0, 0.0, 0.0
-            if aero:
-                for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
-                    t = vertex_triangles[e]
-                    fx += triangle_forces[t, 0]
-                    fy += triangle_forces[t, 1]
-                    fz += triangle_forces[t, 2]
-            for k in range(first_start[i], first_start[i + 1]):  # springs starting at i: -f
-                fx -= spring_forces[k, 0]
-                fy -= spring_forces[k, 1]
-                fz -= spring_forces[k, 2]
-            for e in range(second_start[i], second_start[i + 1]):  # springs ending at i: +f
-                k = second[e]
-                fx += spring_forces[k, 0]
-                fy += spring_forces[k, 1]
-                fz += spring_forces[k, 2]
-            ax = gravity[0] + w * fx - linear_damping * v[i, 0]
-            ay = gravity[1] + w * fy - linear_damping * v[i, 1]
-            az = gravity[2] + w * fz - linear_damping * v[i, 2]
-        out[i, 0] = ax
-        out[i, 1] = ay
-        out[i, 2] = az
-        if integrate:
-            if contacts:
-                previous[i, 0] = x[i, 0]
-                previous[i, 1] = x[i, 1]
-                previous[i, 2] = x[i, 2]
-                touched[i] = 0
-            velocity = v[i, 0] + h * ax
-            v[i, 0] = velocity
-            x[i, 0] += h * velocity
-            velocity = v[i, 1] + h * ay
-            v[i, 1] = velocity
-            x[i, 1] += h * velocity
-            velocity = v[i, 2] + h * az
-            v[i, 2] = velocity
-            x[i, 2] += h * velocity
-
-
-@numba.njit(cache=True, error_model="numpy", parallel=True)
-def _spring_and_triangle_forces(x, v, pairs, rest_lengths, stiffness, damping, spring_forces, aero, triangles, wx, wy,
-                                wz, air, triangle_forces, chunks):
-    """Every spring's force ``spring_forces`` (M, 3) and, with ``aero``, triangle's wind share (T, 3), N."""
-    m, t = pairs.shape[0], triangles.shape[0]
-    if chunks > 1:
-        for chunk in prange(chunks):
-            start, end = _chunk(0, m, chunk, chunks)
-            _spring_forces_range(start, end, x, v, pairs, rest_lengths, stiffness, damping, spring_forces)
-            if aero:
-                start, end = _chunk(0, t, chunk, chunks)
-                _triangle_forces_range(start, end, x, v, triangles, wx, wy, wz, air, triangle_forces)
-    else:
-        _spring_forces_range(0, m, x, v, pairs, rest_lengths, stiffness, damping, spring_forces)
+        fx, fy, fz = 0.0, 0.0, 0.0
         if aero:
-            _triangle_forces_range(0, t, x, v, triangles, wx, wy, wz, air, triangle_forces)
+            for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
+                t = vertex_triangles[e]
+                fx += triangle_forces[t, 0]
+                fy += triangle_forces[t, 1]
+                fz += triangle_forces[t, 2]
+        totals[i, 0] = fx
+        totals[i, 1] = fy
+        totals[i, 2] = fz
+    for k in range(first_start[max(start - reach, 0)], first_start[start]):  # springs reaching in
+        i, j = pairs[k, 0], pairs[k, 1]
+        if start <= j < end:
+            kind = kinds[k]
+            fx, fy, fz = _spring_force(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2], j, x, v,
+                                       rest_lengths[k], stiffness[kind], damping[kind])
+            totals[j, 0] += fx
+            totals[j, 1] += fy
+            totals[j, 2] += fz
+    for i in range(start, end):
+        fx, fy, fz = totals[i, 0], totals[i, 1], totals[i, 2]
+        xi, yi, zi, ui, vi, wi = x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2]
+        for k in range(first_start[i], first_start[i + 1]):
+            j, kind = ends[k], kinds[k]
+            sx, sy, sz = _spring_force(xi, yi, zi, ui, vi, wi, j, x, v, rest_lengths[k], stiffness[kind],
+                                       damping[kind])
+            fx -= sx
+            fy -= sy
+            fz -= sz
+            if j < end:
+                totals[j, 0] += sx
+                totals[j, 1] += sy
+                totals[j, 2] += sz
+        w = inv_mass[i]
+        if w != 0.0:
+            ax = gravity[0] + w * fx - linear_damping * ui
+            ay = gravity[1] + w * fy - linear_damping * vi
+            az = gravity[2] + w * fz - linear_damping * wi
+        else:
+            ax, ay, az = 0.0, 0.0, 0.0
+        acceleration[i, 0] = ax
+        acceleration[i, 1] = ay
+        acceleration[i, 2] = az
+        if integrate:
+            touched[i] = 0
+            velocity = ui + h * ax
+            v_next[i, 0] = velocity
+            x_next[i, 0] = xi + h * velocity
+            velocity = vi + h * ay
+            v_next[i, 1] = velocity
+            x_next[i, 1] = yi + h * velocity
+            velocity = wi + h * az
+            v_next[i, 2] = velocity
+            x_next[i, 2] = zi + h * velocity
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def _gather_springs(x, v, out, h, integrate, contacts, previous, touched, inv_mass, gravity, linear_damping,
-                    first_start, second_start, second, spring_forces, triangle_forces, vertex_triangle_start,
-                    vertex_triangles, aero, chunks):
-    """:func:`_spring_accelerations_range` over all particles, in ``chunks`` parallel parts."""
+def _spring_pass(x, v, acceleration, h, integrate, x_next, v_next, touched, inv_mass, gravity, linear_damping,
+                 pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach, totals, aero,
+                 triangle_forces, vertex_triangle_start, vertex_triangles, chunks):
+    """:func:`_springs_range` over all particles in ``chunks`` parallel parts: one parallel loop."""
     n = x.shape[0]
     if chunks > 1:
         for chunk in prange(chunks):
             start, end = _chunk(0, n, chunk, chunks)
-            _spring_accelerations_range(start, end, x, v, out, h, integrate, contacts, previous, touched, inv_mass,
-                                        gravity, linear_damping, first_start, second_start, second, spring_forces,
-                                        triangle_forces, vertex_triangle_start, vertex_triangles, aero)
+            _springs_range(start, end, x, v, acceleration, h, integrate, x_next, v_next, touched, inv_mass,
+                           gravity, linear_damping, pairs, ends, kinds, rest_lengths, stiffness, damping,
+                           first_start, reach, totals, aero, triangle_forces, vertex_triangle_start,
+                           vertex_triangles)
     else:
-        _spring_accelerations_range(0, n, x, v, out, h, integrate, contacts, previous, touched, inv_mass, gravity,
-                                    linear_damping, first_start, second_start, second, spring_forces,
-                                    triangle_forces, vertex_triangle_start, vertex_triangles, aero)
+        _springs_range(0, n, x, v, acceleration, h, integrate, x_next, v_next, touched, inv_mass, gravity,
+                       linear_damping, pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach,
+                       totals, aero, triangle_forces, vertex_triangle_start, vertex_triangles)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def spring_accelerations(x, v, t, out, pairs, rest_lengths, stiffness, damping, first_start, second_start, second,
-                         inv_mass, gravity, linear_damping, triangles, vertex_triangle_start, vertex_triangles, wind,
-                         air, gust_ratios, gust_weights, gust_phases, spring_forces, triangle_forces, previous,
-                         touched, chunks):
+def spring_accelerations(x, v, t, out, pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach,
+                         inv_mass, gravity, linear_damping, triangles, vertex_triangle_start, vertex_triangles, wind, air, gust_ratios,
+                         gust_weights, gust_phases, totals, triangle_forces, touched, chunks):
     """Accelerations ``out`` (N, 3) in m/s^2 of the spring cloth: springs, wind, gravity, linear drag.
 
-    The ``accel(x, v, t, out, *args)`` of :mod:`physim.integrators`.  Spring forces are computed
-    once per spring, then gathered per particle through the incidence lists (no races).
+    The ``accel(x, v, t, out, *args)`` of :mod:`physim.integrators`: :func:`_spring_pass` without
+    the step.
     """
     aero = air[0] > 0.0
-    wx, wy, wz = gusty_wind(wind, t, air, gust_ratios, gust_weights, gust_phases) if aero else (0.0, 0.0, 0.0)
-    _spring_and_triangle_forces(x, v, pairs, rest_lengths, stiffness, damping, spring_forces, aero, triangles, wx, wy,
-                                wz, air, triangle_forces, chunks)
-    _gather_springs(x, v, out, 0.0, False, False, previous, touched, inv_mass, gravity, linear_damping, first_start,
-                    second_start, second, spring_forces, triangle_forces, vertex_triangle_start, vertex_triangles,
-                    aero, chunks)
+    if aero:
+        wx, wy, wz = gusty_wind(wind, t, air, gust_ratios, gust_weights, gust_phases)
+        triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
+    _spring_pass(x, v, out, 0.0, False, x, v, touched, inv_mass, gravity, linear_damping, pairs, ends, kinds,
+                 rest_lengths, stiffness, damping, first_start, reach, totals, aero, triangle_forces,
+                 vertex_triangle_start, vertex_triangles, chunks)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -783,40 +784,46 @@ springs_frame = numba.njit(error_model="numpy")(_springs_frame)
 
 @numba.njit(cache=True, error_model="numpy")
 def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, inv_mass, gravity, linear_damping,
-                             pairs, rest_lengths, stiffness, damping, first_start, second_start, second,
+                             pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach,
                              triangles, vertex_triangle_start, vertex_triangles, wind, air,
-                             gust_ratios, gust_weights, gust_phases, spring_forces, triangle_forces,
+                             gust_ratios, gust_weights, gust_phases, totals, triangle_forces,
                              self_collision, neighbours, counts, thickness, self_friction,
                              margin, friction, ground, ground_height, spheres, capsules, boxes,
-                             previous, corrections, touched):
-    """``substeps`` symplectic Euler steps of the spring cloth, two parallel loops per step.
+                             spare_positions, spare_velocities, corrections, touched):
+    """``substeps`` symplectic Euler steps of the spring cloth, one parallel loop per step.
 
     The same arithmetic, in the same order, as :func:`springs_frame` with the
     ``symplectic_euler`` kernel of :mod:`physim.integrators` and :func:`spring_accelerations`, so
     the state (``x``, ``v``, ``work[0]`` = the last accelerations, ``count``) comes out bit for
-    bit the same (tested).  But per substep one loop computes every spring's (and triangle's)
-    force from the old state and one loop per particle gathers its forces and steps its velocity
-    and position at once: the integrator interface needs four loops (forces, gather into
-    ``work[0]``, step reading it back, the substep's start positions copied for the contacts).
-    The contact passes run only when there is something to collide with.
+    bit the same (tested).  But per step one loop computes and gathers the forces and steps
+    velocities and positions at once (the integrator interface needs three loops: forces into
+    ``work[0]``, the step reading them back, the substep's start positions copied for the
+    contacts).  The step writes into the spare (N, 3) arrays and the two pairs swap roles each
+    step; the start positions the contacts need are then simply the other pair.  The contact
+    passes (and, with wind, the triangle forces) run only when there is something to compute.
     """
     h = c[0]
     aero = air[0] > 0.0
     contacts = self_collision or ground or spheres.shape[0] + capsules.shape[0] + boxes.shape[0] > 0
     acceleration = work[0]
+    x_now, v_now, x_next, v_next = x, v, spare_positions, spare_velocities
     for step in range(substeps):
-        wx, wy, wz = gusty_wind(wind, t0 + step * h, air, gust_ratios, gust_weights, gust_phases) if aero else \
-            (0.0, 0.0, 0.0)
-        _spring_and_triangle_forces(x, v, pairs, rest_lengths, stiffness, damping, spring_forces, aero, triangles,
-                                    wx, wy, wz, air, triangle_forces, chunks)
-        _gather_springs(x, v, acceleration, h, True, contacts, previous, touched, inv_mass, gravity, linear_damping,
-                        first_start, second_start, second, spring_forces, triangle_forces, vertex_triangle_start,
-                        vertex_triangles, aero, chunks)
+        if aero:
+            wx, wy, wz = gusty_wind(wind, t0 + step * h, air, gust_ratios, gust_weights, gust_phases)
+            triangle_wind_forces(x_now, v_now, triangles, wx, wy, wz, air, triangle_forces, chunks)
+        _spring_pass(x_now, v_now, acceleration, h, True, x_next, v_next, touched, inv_mass, gravity,
+                     linear_damping, pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach,
+                     totals, aero, triangle_forces, vertex_triangle_start, vertex_triangles, chunks)
         count[0] += 1
         if contacts:
-            _substep_contacts(x, v, previous, inv_mass, h, count, self_collision, neighbours, counts, thickness,
-                              self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes,
-                              corrections, touched, chunks)
+            _substep_contacts(x_next, v_next, x_now, inv_mass, h, count, self_collision, neighbours, counts,
+                              thickness, self_friction, margin, friction, ground, ground_height, spheres, capsules,
+                              boxes, corrections, touched, chunks)
+        x_now, v_now, x_next, v_next = x_next, v_next, x_now, v_now
+    if substeps % 2 == 1:  # the state ended in the spare arrays
+        x[:] = x_now
+        v[:] = v_now
+
 
 
 # ----------------------------------------------------------------------------------------------
@@ -892,16 +899,20 @@ class ClothModel:
         Initial positions (m).
     pairs, rest_lengths, compliance, colour_starts : arrays
         Distance constraints sorted by colour (:class:`physim.constraints.DistanceConstraints`).
-    kinds : ndarray (M,) int64
+    kinds : ndarray (M,) int8
         0 stretch, 1 shear, 2 bend.
     anchors, anchor_lengths : ndarray (N,)
         Tether of each particle to its nearest pin and its length (m), xpbd only
         (:func:`physim.constraints.tethers`; -1 without a pin).
-    stiffness, damping : ndarray (M,)
-        Spring constants (N/m) and dashpots (N s/m) of the springs model.
-    first_start, second_start, second : arrays
-        Springs of each particle (:func:`physim.constraints.incidence`; springs model only, the
-        springs then sorted by their first particle).
+    stiffness, damping : ndarray (3,)
+        Spring constants (N/m) and dashpots (N s/m) of the springs model, per kind.
+    ends : ndarray (M,) int32
+        Second particle of each spring (springs model; empty otherwise).
+    first_start : ndarray (N+1,) int64
+        Springs ``first_start[i]:first_start[i+1]`` start at particle i (springs model only, the
+        springs then sorted by their first particle, the lower index; :func:`physim.constraints.incidence`).
+    reach : int
+        Largest index difference of a spring's two particles (springs model; 0 otherwise).
     triangles : ndarray (T, 3) int64
     vertex_triangle_start, vertex_triangles : arrays
         Triangles of each vertex, compressed rows.
@@ -929,8 +940,9 @@ class ClothModel:
         Run the kernels' loops in parallel (N >= ``PARALLEL_THRESHOLD``).
     neighbour_lists : NeighbourLists
         Self-collision neighbours (searched every step, or every NEIGHBOUR_REFRESH xpbd substeps).
-    previous, triangle_forces, corrections, spring_forces, normals, touched
-        Scratch buffers.
+    previous, triangle_forces, corrections, force_totals, spare_velocities, normals, touched
+        Scratch buffers (``previous`` and ``spare_velocities`` are also the springs model's second
+        state, see :func:`symplectic_springs_frame`).
     """
 
     nx: int
@@ -947,9 +959,9 @@ class ClothModel:
     anchor_lengths: np.ndarray
     stiffness: np.ndarray
     damping: np.ndarray
+    ends: np.ndarray
     first_start: np.ndarray
-    second_start: np.ndarray
-    second: np.ndarray
+    reach: int
     triangles: np.ndarray
     vertex_triangle_start: np.ndarray
     vertex_triangles: np.ndarray
@@ -976,7 +988,8 @@ class ClothModel:
     previous: np.ndarray
     triangle_forces: np.ndarray
     corrections: np.ndarray
-    spring_forces: np.ndarray
+    force_totals: np.ndarray
+    spare_velocities: np.ndarray
     normals: np.ndarray
     neighbour_lists: NeighbourLists
     touched: np.ndarray
@@ -1036,19 +1049,18 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
     pairs, kinds, triangles = grid_topology(nx, ny)
     rest = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
     built = constraints.build(pairs, rest, np.asarray(p["compliance"])[kinds], n)
-    first_start, second_start, second = np.zeros(n + 1, dtype=np.int64), np.zeros(n + 1, dtype=np.int64), \
-        np.zeros(0, dtype=np.int64)
+    first_start, reach = np.zeros(n + 1, dtype=np.int64), 0
     if p["model"] == "springs":
-        # forces need no colours: springs sorted by their particles, so the per-spring pass and the
-        # per-particle gather walk memory nearly in order (1.5x faster at 128 x 128 than colour order)
-        order = np.lexsort((built.pairs[:, 1], built.pairs[:, 0]))
-        built = constraints.DistanceConstraints(built.pairs[order], built.rest_lengths[order],
+        # forces need no colours: springs sorted by their particles (lower index first), so the
+        # per-particle pass walks memory nearly in order (1.5x faster at 128 x 128 than colour order)
+        ordered = np.sort(built.pairs, axis=1)
+        order = np.lexsort((ordered[:, 1], ordered[:, 0]))
+        built = constraints.DistanceConstraints(ordered[order], built.rest_lengths[order],
                                                 built.compliance[order], np.array([0, order.shape[0]]),
                                                 built.order[order])
-        first_start, second_start, second = constraints.incidence(built.pairs, n)
-    kinds = kinds[built.order]
-    stiffness = np.asarray(p["stiffness"])[kinds]
-    damping = np.asarray(p["damping"])[kinds]
+        first_start = constraints.incidence(built.pairs, n)
+        reach = int(np.max(built.pairs[:, 1] - built.pairs[:, 0]))
+    kinds = kinds[built.order].astype(np.int8)
     triangle_start, vertex_triangles = _vertex_triangles(triangles, n)
     anchors, anchor_lengths = constraints.tethers(positions, inv_mass)
     rng = np.random.default_rng(p["seed"])
@@ -1072,8 +1084,10 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         nx=nx, ny=ny, mass=mass, inv_mass=inv_mass, rest_positions=positions.copy(),
         pairs=built.pairs, rest_lengths=built.rest_lengths, compliance=built.compliance,
         colour_starts=built.colour_starts, kinds=kinds, anchors=anchors, anchor_lengths=anchor_lengths,
-        stiffness=stiffness, damping=damping,
-        first_start=first_start, second_start=second_start, second=second,
+        stiffness=np.asarray(p["stiffness"], dtype=np.float64), damping=np.asarray(p["damping"], dtype=np.float64),
+        ends=np.ascontiguousarray(built.pairs[:, 1], dtype=np.int32) if p["model"] == "springs" else
+        np.zeros(0, dtype=np.int32),
+        first_start=first_start, reach=reach,
         triangles=triangles, vertex_triangle_start=triangle_start, vertex_triangles=vertex_triangles,
         gravity=np.asarray(p["gravity"], dtype=np.float64),
         air=np.array([p["air_density"], p["drag_coefficient"], p["lift_coefficient"], p["gust_strength"],
@@ -1088,7 +1102,8 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         model=model_name, integrator=integrator.name, substeps=p["substeps"],
         linear_damping=p["linear_damping"], parallel=n >= PARALLEL_THRESHOLD,
         previous=np.zeros((n, 3)), triangle_forces=np.zeros((triangles.shape[0], 3)),
-        corrections=np.zeros((n, 3)), spring_forces=np.zeros((m, 3)), normals=np.zeros((n, 3)),
+        corrections=np.zeros((n, 3)), force_totals=np.zeros((n, 3)), spare_velocities=np.zeros((n, 3)),
+        normals=np.zeros((n, 3)),
         neighbour_lists=NeighbourLists(n, p["thickness"]),
         touched=np.zeros(n, dtype=np.uint8),
     )
@@ -1140,14 +1155,16 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
         symplectic_springs_frame(state.positions, state.velocities, state.clock[0],
                                  integrators.coefficients(h, state.positions.dtype), model.substeps, state.work,
                                  state.count, chunks, model.inv_mass, model.gravity, model.linear_damping,
-                                 model.pairs, model.rest_lengths, model.stiffness, model.damping,
-                                 model.first_start, model.second_start, model.second, model.triangles,
-                                 model.vertex_triangle_start, model.vertex_triangles, state.wind,
+                                 model.pairs, model.ends, model.kinds, model.rest_lengths, model.stiffness,
+                                 model.damping,
+                                 model.first_start, model.reach,
+                                 model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
                                  model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
-                                 model.spring_forces, model.triangle_forces, model.self_collision,
-                                 lists.neighbours, lists.counts, model.thickness, model.self_friction,
-                                 model.margin, model.friction, model.ground, model.ground_height, model.spheres,
-                                 model.capsules, model.boxes, model.previous, model.corrections, model.touched)
+                                 model.force_totals, model.triangle_forces,
+                                 model.self_collision, lists.neighbours, lists.counts, model.thickness,
+                                 model.self_friction, model.margin, model.friction, model.ground,
+                                 model.ground_height, model.spheres, model.capsules, model.boxes, model.previous,
+                                 model.spare_velocities, model.corrections, model.touched)
     else:
         generic_springs_frame(model, state, h, chunks)
     state.clock[0] += dt
@@ -1161,11 +1178,11 @@ def generic_springs_frame(model: ClothModel, state: ClothState, h: float, chunks
     Does not advance the gust clock.
     """
     integrator = integrators.METHODS[model.integrator]
-    args = (model.pairs, model.rest_lengths, model.stiffness, model.damping, model.first_start, model.second_start,
-            model.second, model.inv_mass, model.gravity, model.linear_damping, model.triangles,
-            model.vertex_triangle_start, model.vertex_triangles, state.wind, model.air, model.gust_ratios,
-            model.gust_weights, model.gust_phases, model.spring_forces, model.triangle_forces, model.previous,
-            model.touched, chunks)
+    args = (model.pairs, model.ends, model.kinds, model.rest_lengths, model.stiffness, model.damping,
+            model.first_start, model.reach,
+            model.inv_mass, model.gravity, model.linear_damping, model.triangles, model.vertex_triangle_start,
+            model.vertex_triangles, state.wind, model.air, model.gust_ratios, model.gust_weights,
+            model.gust_phases, model.force_totals, model.triangle_forces, model.touched, chunks)
     springs_frame(integrator.kernel(model.n_particles), spring_accelerations, args, state.positions,
                   state.velocities, state.clock[0], integrators.coefficients(h, state.positions.dtype),
                   model.substeps, state.work, state.count, chunks, model.inv_mass,
@@ -1404,7 +1421,7 @@ class Cloth(Scene):
         kinetic = 0.5 * float(np.sum(m.mass * np.einsum("ij,ij->i", self.state.velocities, self.state.velocities)))
         gravity = -float(np.sum(m.mass * (self.state.positions @ m.gravity)))
         if m.model == "springs":
-            stiffness = m.stiffness
+            stiffness = m.stiffness[m.kinds]
         else:
             stiffness = np.divide(1.0, m.compliance, out=np.zeros_like(m.compliance), where=m.compliance > 0.0)
         potential = gravity + _elastic_energy(self.state.positions, m.pairs, m.rest_lengths, stiffness)
