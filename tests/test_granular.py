@@ -296,6 +296,24 @@ def test_save_load_step_is_bitwise_continuous(tmp_path, options):
     assert loaded.steps == scene.steps and loaded.time == scene.time
 
 
+def test_neighbour_rows_are_the_pairs_within_the_cutoff_at_the_rebuild_positions():
+    # The rows are refreshed only where particles moved past skin/2 (and scanned on waking):
+    # every awake row must still hold exactly the particles closer than 2 r + skin there.
+    scene = Granular(n_particles=400, emitter_rate=300.0)
+    r, skin = scene.model.radius, scene.model.skin
+    for step in range(150):
+        scene.step(DT)
+        if step % 30 != 29:
+            continue
+        n = scene.positions.shape[0]
+        reference = scene.state.reference_positions[:n]
+        distances = np.linalg.norm(reference[:, None, :] - reference[None, :, :], axis=2)
+        workspace = scene.workspace
+        for i in np.flatnonzero(scene.state.asleep[:n] == 0):
+            expected = set(np.flatnonzero((distances[i] < 2.0 * r + skin) & (np.arange(n) != i)).tolist())
+            assert set(workspace.neighbours[i, :workspace.neighbour_counts[i]].tolist()) == expected
+
+
 def test_emitter_rate_change_takes_effect_next_step():
     scene = Granular(n_particles=500, emitter_rate=60.0)
     for _ in range(60):

@@ -16,7 +16,7 @@ Every step runs one pipeline, all of it in Numba kernels::
     list the awake particles ("pbd": sleepers are skipped by every pass)
     per substep h = dt / substeps:
         "pbd": wake the sleepers a moving particle may touch in this substep
-        neighbour list still valid?        -> else rebuild it from physim.grid (dense grid)
+        neighbour list still valid?        -> else refresh the rows of the particles past skin/2
         "pbd": predict -> mobility -> Jacobi contact projection x iterations -> v = dx/h
                -> velocity pass -> rebound positions
         "dem": one step of a physim.integrators kernel with the spring-dashpot force law
@@ -29,11 +29,15 @@ only particles as still or asleep, stops taking part (immovable, zero velocity) 
 particle may touch it or a touching one stirs.  Waking is serial in a fixed order, so the
 results stay independent of the thread count.
 
-Why a Verlet neighbour list.  Contacts are searched among the pairs closer than
-``2 r + skin`` at the last rebuild (``neighbours`` (N, K), ``neighbour_counts``); the list stays
-valid while every particle has moved less than ``skin / 2`` since, so a settled pile rebuilds
-almost never and a pouring one about once per substep.  The rebuild positions are part of the
-state, so a checkpoint reproduces the same lists and a resumed run stays bitwise identical.
+Why a Verlet neighbour list, refreshed per particle.  Contacts are searched among the pairs
+closer than ``2 r + skin`` at their rebuild positions (``neighbours`` (N, K),
+``neighbour_counts``); a pair not listed cannot touch while both particles have moved less than
+``skin / 2`` from theirs.  Each particle has its own rebuild position (state): when one may
+pass skin/2 (in a pour, the falling stream in every substep), only those particles get new
+rebuild positions, and only their rows and the rows they leave or enter are scanned again.
+Every row is a function of the rebuild positions alone (the pairs within the cutoff there, in
+grid order), so the refreshed list is bitwise the one a full scan gives, and a checkpoint
+reproduces it.
 
 Why Jacobi with gathering.  Each particle sums the corrections of all its contacts (reading
 only the previous iterate, one buffer) and writes only its own row of the other buffer, so the
@@ -281,6 +285,8 @@ class Workspace:
         the awake particles only, a particle's row is scanned when it wakes.
     fits : (1,) int64
         0 when a woken particle has more candidates than ``neighbours`` has columns.
+    movers : (N,) int64, touched : (N,) int64
+        A refresh's particles past skin/2, and the marks of the rows it must scan again.
     built : bool
         The list matches ``state.reference_positions``.
     """
@@ -311,6 +317,8 @@ class Workspace:
         self.listed = np.zeros(n, dtype=np.int64)
         self.epoch = np.zeros(1, dtype=np.int64)
         self.fits = np.ones(1, dtype=np.int64)
+        self.movers = np.zeros(n, dtype=np.int64)
+        self.touched = np.zeros(n, dtype=np.int64)
         self.built = False
 
     def resize(self, capacity: int) -> None:
@@ -436,11 +444,91 @@ def _needs_rebuild(x, v, reference, awake, count, h, half_skin):
     return False
 
 
-def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: Workspace,
-                        positions: np.ndarray) -> None:
-    """Build the neighbour list from ``positions`` (all N rows; the parked ones are skipped)."""
+@numba.njit(cache=True)
+def _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch, cutoff2, origin, inv_cell, dims,
+                  cell_start, sorted_ids, sorted_positions, neighbours, counts):
+    """Second half of a refresh (the grid holds the new rebuild positions): scan the movers'
+    rows and every awake row a mover left or entered; carry the other rows over.
+
+    ``movers[:moved]`` (returned by ``_mark_movers``) are the particles whose rebuild position
+    changed; ``touched`` marks the rows that listed a mover before.  Every row is a function of
+    the rebuild positions alone (the pairs closer than the cutoff there, in grid order), so a
+    row no mover left or entered is the row a full scan would give: the result is bitwise that
+    of a full rebuild.  Sleepers' touched rows become stale (scanned when they wake).  Returns
+    the most candidates a scanned row has (more than the columns: the rows must widen).
+    """
+    most = 0
+    for k in range(moved):
+        m = movers[k]
+        _scan_row(m, reference[m, 0], reference[m, 1], reference[m, 2], cutoff2, origin, inv_cell, dims,
+                  cell_start, sorted_ids, sorted_positions, neighbours, counts)
+        listed[m] = epoch
+        most = max(most, counts[m])
+        for slot in range(min(counts[m], neighbours.shape[1])):
+            j = neighbours[m, slot]
+            if touched[j] == 0:
+                touched[j] = 1
+    for i in range(n):
+        if touched[i] == 1 and not asleep[i]:
+            _scan_row(i, reference[i, 0], reference[i, 1], reference[i, 2], cutoff2, origin, inv_cell, dims,
+                      cell_start, sorted_ids, sorted_positions, neighbours, counts)
+            listed[i] = epoch
+            most = max(most, counts[i])
+        elif touched[i] == 0 and listed[i] == epoch - 1:
+            listed[i] = epoch
+        touched[i] = 0
+    return most
+
+
+@numba.njit(cache=True)
+def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, neighbours, counts, listed, epoch):
+    """First half of a refresh: every awake particle that may move past skin/2 this substep
+    (``_needs_rebuild``'s test) becomes a mover: its rebuild position becomes its position,
+    ``touched`` marks it 2 and the rows its old (valid) row lists 1.  Returns the movers."""
+    moved = 0
+    for k in range(count):
+        i = awake[k]
+        dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
+        speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+        if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed <= half_skin:
+            continue
+        movers[moved] = i
+        moved += 1
+        touched[i] = 2
+        if listed[i] == epoch:
+            for slot in range(counts[i]):
+                j = neighbours[i, slot]
+                if touched[j] == 0:
+                    touched[j] = 1
+        for axis in range(3):
+            reference[i, axis] = x[i, axis]
+    return moved
+
+
+def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: Workspace, h: float) -> None:
+    """Give the particles past skin/2 new rebuild positions and scan only the rows that change
+    (``_mark_movers``, ``_refresh_rows``): in a pour the falling stream moves past skin/2 in
+    every substep, the pile does not."""
+    w = workspace
     n = int(state.active[0])
-    grid = workspace.grid.build(positions)
+    count = int(w.awake_count[0])
+    x, v, reference = state.positions, state.velocities, state.reference_positions
+    moved = _mark_movers(x, v, reference, w.awake, count, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
+                         w.neighbour_counts, w.listed, w.epoch[0])
+    grid = w.grid.build(reference)
+    w.epoch[0] += 1
+    most = _refresh_rows(reference, n, state.asleep, w.movers, moved, w.touched, w.listed, w.epoch[0],
+                         (2.0 * model.radius + model.skin) ** 2, *grid.arrays, grid.sorted_positions, w.neighbours,
+                         w.neighbour_counts)
+    if most > w.neighbours.shape[1]:
+        _rebuild_neighbours(model, state, workspace)  # rare growth: rescan every awake row, wider
+    state.neighbours_valid[0] = 1
+
+
+def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: Workspace) -> None:
+    """Scan every awake particle's row at the rebuild positions (widening the rows if needed)."""
+    n = int(state.active[0])
+    grid = workspace.grid.build(state.reference_positions)
     cutoff2 = (2.0 * model.radius + model.skin) ** 2
     workspace.epoch[0] += 1
     scan = (n, cutoff2, *grid.arrays, grid.sorted_positions)
@@ -451,8 +539,6 @@ def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: W
         workspace.resize(most)
         _scan_neighbours(*scan, workspace.neighbours, workspace.neighbour_counts, state.asleep,
                          workspace.listed, workspace.epoch[0])
-    if positions is not state.reference_positions:
-        np.copyto(state.reference_positions, positions)
     state.neighbours_valid[0] = 1
     workspace.fits[0] = 1
     workspace.built = True
@@ -1281,12 +1367,12 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
     with threads_for(count, PARALLEL_THRESHOLD):  # few awake: one thread, see PARALLEL_THRESHOLD
         while done < model.substeps:
             fresh = False
-            if state.neighbours_valid[0] == 0:
-                _rebuild_neighbours(model, state, workspace, state.positions)
-                fresh = True  # the first substep runs on it even if a particle is faster than skin/2h
-            elif not workspace.built or not workspace.fits[0]:
+            if not workspace.built or not workspace.fits[0]:
                 # after a load, or to widen the rows: the same list the uninterrupted run has
-                _rebuild_neighbours(model, state, workspace, state.reference_positions)
+                _rebuild_neighbours(model, state, workspace)
+            if state.neighbours_valid[0] == 0:
+                _refresh_neighbours(model, state, workspace, h)
+                fresh = True  # the first substep runs on it even if a particle is faster than skin/2h
             done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
             if done < model.substeps and workspace.fits[0]:
                 state.neighbours_valid[0] = 0
@@ -1435,6 +1521,11 @@ class Granular(Scene):
     def _advance(self, dt: float) -> None:
         step(self.model, self.state, dt, self.workspace)
 
+    def _restore(self, backup) -> None:
+        """Undo a failed step; the neighbour list is rebuilt from the restored state."""
+        super()._restore(backup)
+        self.workspace.built = False
+
     def _divergence(self) -> str | None:
         """Non-finite values, or kinetic + gravitational energy above ENERGY_BOUND (2) times the
         energy the particles entered with plus the energy of lifting each by one radius.
@@ -1539,6 +1630,8 @@ class Granular(Scene):
         state.asleep[:] = 0
         state.slow_seconds[:] = 0.0
         state.rest_positions[:] = state.positions
+        np.copyto(state.reference_positions, state.positions)
+        self.workspace.built = False
         kinetic, potential = _energies(state.positions, state.velocities, n, m.mass, m.gravity,
                                        m.potential_offset)
         state.energy_budget[0] = kinetic + potential
