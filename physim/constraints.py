@@ -28,6 +28,15 @@ the writes inside a colour cannot change the result, so the solve gives the same
 thread count.  A cloth grid needs 12 colours (each particle has 12 constraints), the least
 possible.
 
+Chains solved at once
+---------------------
+One constraint at a time, a correction travels a few constraints per pass, so a long taut chain
+(a row of a cloth hanging from its pole) keeps a stretch that only many passes or small substeps
+remove.  :func:`solve_chains` instead solves all links of a chain together: their multipliers
+satisfy the linearised XPBD system ``(J W J^T + alpha~ I) dlambda = -C``, tridiagonal for a
+chain, by the Thomas algorithm in O(links) (Deul et al. 2018 do the same for rods).  Disjoint
+chains form a batch that runs in parallel; the cloth's rows are one batch, its columns another.
+
 Forces along the same topology (the "springs" model of the cloth scene) gather per particle
 through :func:`incidence` instead: each particle sums the forces of its own constraints (those
 it starts, a contiguous range, then those it ends).
@@ -163,25 +172,36 @@ def build(pairs, rest_lengths, compliance, n_particles: int) -> DistanceConstrai
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _project_range(start, end, x, inv_mass, pairs, rest_lengths, compliance, inverse_h2):
+def weights(inv_mass, pairs, compliance, inverse_h2, out):
+    """Each constraint's correction shares ``out`` (M, 2): w_i / (w_i + w_j + alpha~), w_j / (...).
+
+    They depend on the substep only through alpha~ = alpha / h^2, so a run with a fixed substep
+    computes them once and :func:`project` reads two numbers per constraint instead of two
+    inverse masses and a compliance (and divides once less).  Both are 0 when the constraint
+    cannot move (both particles pinned, alpha = 0).
+    """
+    for k in range(pairs.shape[0]):
+        wi = inv_mass[pairs[k, 0]]
+        wj = inv_mass[pairs[k, 1]]
+        denominator = wi + wj + compliance[k] * inverse_h2
+        inverse = 1.0 / denominator if denominator > 0.0 else 0.0
+        out[k, 0] = wi * inverse
+        out[k, 1] = wj * inverse
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _project_range(start, end, x, pairs, rest_lengths, shares):
     for k in range(start, end):
         i = pairs[k, 0]
         j = pairs[k, 1]
-        wi = inv_mass[i]
-        wj = inv_mass[j]
-        w = wi + wj
-        if w == 0.0:
-            continue
         dx = x[i, 0] - x[j, 0]
         dy = x[i, 1] - x[j, 1]
         dz = x[i, 2] - x[j, 2]
         length = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if length == 0.0:
-            continue
-        # dlambda / |d|: the common factor of both corrections along d = x_i - x_j
-        scale = (rest_lengths[k] - length) / ((w + compliance[k] * inverse_h2) * length)
-        si = scale * wi
-        sj = scale * wj
+        # dlambda w / |d| = (L / |d| - 1) w / (w_i + w_j + alpha~): the corrections along d = x_i - x_j
+        scale = rest_lengths[k] / length - 1.0 if length > 0.0 else 0.0
+        si = scale * shares[k, 0]
+        sj = scale * shares[k, 1]
         x[i, 0] += si * dx
         x[i, 1] += si * dy
         x[i, 2] += si * dz
@@ -191,19 +211,17 @@ def _project_range(start, end, x, inv_mass, pairs, rest_lengths, compliance, inv
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h2, chunks):
+def project(x, pairs, rest_lengths, shares, colour_starts, chunks):
     """One XPBD pass over every constraint, colour by colour, in place.
 
     Parameters
     ----------
     x : ndarray (N, 3)
         Predicted positions (m), corrected in place.
-    inv_mass : ndarray (N,)
-        Inverse masses (1/kg); 0 pins a particle.
-    pairs, rest_lengths, compliance, colour_starts
+    pairs, rest_lengths, colour_starts
         The arrays of a :class:`DistanceConstraints`.
-    inverse_h2 : float
-        1 / h^2 for the substep h (1/s^2); multiplies the compliance.
+    shares : ndarray (M, 2)
+        The correction shares of :func:`weights` for the substep.
     chunks : int
         Split each colour into this many parallel parts, one per thread; 1 runs serially (pays
         above a few thousand constraints).  The result is the same either way, since no two
@@ -214,9 +232,20 @@ def solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h
         if chunks > 1:
             for chunk in prange(chunks):
                 _project_range(start + (end - start) * chunk // chunks, start + (end - start) * (chunk + 1) // chunks,
-                               x, inv_mass, pairs, rest_lengths, compliance, inverse_h2)
+                               x, pairs, rest_lengths, shares)
         else:
-            _project_range(start, end, x, inv_mass, pairs, rest_lengths, compliance, inverse_h2)
+            _project_range(start, end, x, pairs, rest_lengths, shares)
+
+
+def solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h2, chunks):
+    """One XPBD pass (:func:`project`) with the shares of :func:`weights` for ``inverse_h2`` = 1/h^2.
+
+    ``inv_mass`` (N,) in 1/kg (0 pins a particle), ``compliance`` (M,) in m/N; the other
+    arguments as for :func:`project`.  Allocates the shares: for a single pass, not a step loop.
+    """
+    shares = np.empty((pairs.shape[0], 2))
+    weights(inv_mass, pairs, compliance, inverse_h2, shares)
+    project(x, pairs, rest_lengths, shares, colour_starts, chunks)
 
 
 def incidence(pairs: np.ndarray, n_particles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -323,3 +352,158 @@ def tethers(rest_positions: np.ndarray, inv_mass: np.ndarray) -> tuple[np.ndarra
         anchors[block] = pinned[nearest]
         lengths[block] = distances[np.arange(block.size), nearest]
     return anchors, lengths
+
+
+@dataclass(frozen=True)
+class Chains:
+    """Chains of distance constraints, each solved exactly (linearised) by one tridiagonal solve.
+
+    Chain c runs through ``particles[starts[c]:starts[c+1]]``; link e joins ``particles[e]`` and
+    ``particles[e + 1]`` with rest length ``rest_lengths[e]`` and compliance ``compliance[e]``
+    (the last entry of each chain has no link).  The chains ``batch_starts[b]:batch_starts[b+1]``
+    share no particle, so a batch runs in parallel, in place.
+
+    Attributes
+    ----------
+    particles : ndarray (P,) int64
+    starts : ndarray (C+1,) int64
+    rest_lengths, compliance : ndarray (P,) float64
+        m and m/N.
+    batch_starts : ndarray (B+1,) int64
+    """
+
+    particles: np.ndarray
+    starts: np.ndarray
+    rest_lengths: np.ndarray
+    compliance: np.ndarray
+    batch_starts: np.ndarray
+
+    def scratch(self) -> np.ndarray:
+        """The (P, 5) buffer :func:`solve_chains` works in."""
+        return np.zeros((self.particles.shape[0], 5))
+
+
+def chains(paths: list[list[np.ndarray]], positions: np.ndarray, compliance: list[list[float]] | None = None) -> Chains:
+    """Chains from particle paths, grouped in batches of disjoint chains.
+
+    Parameters
+    ----------
+    paths : list of batches, each a list of int arrays
+        The particles of each chain in order (at least 2); the chains of one batch share no particle.
+    positions : ndarray (N, 3)
+        Rest positions (m): the rest length of every link.
+    compliance : list of batches of floats, optional
+        Compliance (m/N) of every link of each chain, default 0.
+    """
+    particles, starts, rest, alpha, batch_starts = [], [0], [], [], [0]
+    for b, batch in enumerate(paths):
+        members = np.concatenate(batch) if batch else np.zeros(0, dtype=np.int64)
+        if np.unique(members).size != members.size:
+            raise ConfigError(f"chains of batch {b} share a particle")
+        for c, path in enumerate(batch):
+            path = np.asarray(path, dtype=np.int64)
+            if path.size < 2:
+                raise ConfigError(f"chain {c} of batch {b} needs at least 2 particles (got {path.size})")
+            particles.append(path)
+            starts.append(starts[-1] + path.size)
+            links = np.linalg.norm(positions[path[1:]] - positions[path[:-1]], axis=1)
+            rest.append(np.append(links, 1.0))
+            alpha.append(np.full(path.size, 0.0 if compliance is None else compliance[b][c]))
+        batch_starts.append(batch_starts[-1] + len(batch))
+    cat = (lambda items, dtype: np.concatenate(items).astype(dtype) if items else np.zeros(0, dtype=dtype))
+    return Chains(cat(particles, np.int64), np.array(starts, dtype=np.int64), cat(rest, np.float64),
+                  cat(alpha, np.float64), np.array(batch_starts, dtype=np.int64))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _solve_chain(first, last, x, inv_mass, particles, rest_lengths, compliance, inverse_h2, scratch):
+    """XPBD on all links of the chain ``particles[first:last]`` at once (Thomas algorithm).
+
+    The links' multipliers solve the tridiagonal system (J W J^T + alpha~) dlambda = -C, with
+    diagonal w_a + w_b + alpha~ per link and -w_s n_e . n_(e+1) between two links sharing particle
+    s; then x_a += w_a n_e dlambda_e, x_b -= w_b n_e dlambda_e.  The forward elimination keeps the
+    previous link in registers (as a loop over ``scratch`` it ran 1.3x slower) and stores, per
+    link, n_e in ``scratch[e, :3]``, the factor c'_(e-1) that couples it to the link before in
+    ``scratch[e, 3]`` and d'_e in ``scratch[e, 4]``.
+    """
+    end = last - 1  # links first .. end - 1
+    px, py, pz = 0.0, 0.0, 0.0  # n of the previous link (0: no coupling for the first)
+    previous_inverse_pivot = 0.0
+    previous_rhs = 0.0
+    for e in range(first, end):
+        i, j = particles[e], particles[e + 1]
+        dx = x[i, 0] - x[j, 0]
+        dy = x[i, 1] - x[j, 1]
+        dz = x[i, 2] - x[j, 2]
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        inverse = 1.0 / length if length > 0.0 else 0.0
+        nx, ny, nz = dx * inverse, dy * inverse, dz * inverse
+        wi = inv_mass[i]
+        pivot = wi + inv_mass[j] + compliance[e] * inverse_h2
+        rhs = (rest_lengths[e] - length) if length > 0.0 else 0.0  # -C
+        coupling = -wi * (px * nx + py * ny + pz * nz)  # through the particle i shared with the link before
+        factor = coupling * previous_inverse_pivot
+        pivot -= coupling * factor
+        rhs -= coupling * previous_rhs
+        inverse_pivot = 1.0 / pivot if pivot > 0.0 else 0.0  # 0: both ends pinned and rigid
+        previous_rhs = rhs * inverse_pivot
+        scratch[e, 0], scratch[e, 1], scratch[e, 2] = nx, ny, nz
+        scratch[e, 3] = factor
+        scratch[e, 4] = previous_rhs
+        previous_inverse_pivot = inverse_pivot
+        px, py, pz = nx, ny, nz
+    multiplier = 0.0
+    next_factor = 0.0
+    for e in range(end - 1, first - 1, -1):
+        multiplier = scratch[e, 4] - next_factor * multiplier  # dlambda_e = d'_e - c'_e dlambda_(e+1)
+        next_factor = scratch[e, 3]
+        i, j = particles[e], particles[e + 1]
+        si = inv_mass[i] * multiplier
+        sj = inv_mass[j] * multiplier
+        nx, ny, nz = scratch[e, 0], scratch[e, 1], scratch[e, 2]
+        x[i, 0] += si * nx
+        x[i, 1] += si * ny
+        x[i, 2] += si * nz
+        x[j, 0] -= sj * nx
+        x[j, 1] -= sj * ny
+        x[j, 2] -= sj * nz
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _solve_chain_range(first_chain, end_chain, x, inv_mass, particles, starts, rest_lengths, compliance,
+                       inverse_h2, scratch):
+    for chain in range(first_chain, end_chain):
+        _solve_chain(starts[chain], starts[chain + 1], x, inv_mass, particles, rest_lengths, compliance, inverse_h2,
+                     scratch)
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def solve_chains(x, inv_mass, particles, starts, rest_lengths, compliance, batch_starts, inverse_h2, scratch,
+                 chunks):
+    """One XPBD pass over chains of constraints, each chain solved at once, batch by batch, in place.
+
+    Parameters
+    ----------
+    x : ndarray (N, 3)
+        Predicted positions (m), corrected in place.
+    inv_mass : ndarray (N,)
+        Inverse masses (1/kg); 0 pins a particle.
+    particles, starts, rest_lengths, compliance, batch_starts
+        The arrays of a :class:`Chains`.
+    inverse_h2 : float
+        1 / h^2 (1/s^2).
+    scratch : ndarray (P, 5)
+        Work buffer (:meth:`Chains.scratch`).
+    chunks : int
+        Parallel parts per batch (1: serial); the chains of a batch are independent, so the result
+        is the same for any value.
+    """
+    for b in range(batch_starts.shape[0] - 1):
+        low, high = batch_starts[b], batch_starts[b + 1]
+        if chunks > 1:
+            for chunk in prange(chunks):
+                _solve_chain_range(low + (high - low) * chunk // chunks, low + (high - low) * (chunk + 1) // chunks,
+                                   x, inv_mass, particles, starts, rest_lengths, compliance, inverse_h2, scratch)
+        else:
+            _solve_chain_range(low, high, x, inv_mass, particles, starts, rest_lengths, compliance, inverse_h2,
+                               scratch)

@@ -117,3 +117,82 @@ def test_incidence_lists_every_constraint_at_both_ends():
 def test_bad_constraints_raise_config_error(pairs, rest, compliance):
     with pytest.raises(ConfigError):
         constraints.build(pairs, rest, compliance, 3)
+
+
+# ----------------------------------------------------------------------------------------------
+# Chains: all links of a chain solved at once
+# ----------------------------------------------------------------------------------------------
+
+def solve_chains_once(x, inv_mass, built, inverse_h2, chunks=1):
+    constraints.solve_chains(x, inv_mass, built.particles, built.starts, built.rest_lengths, built.compliance,
+                             built.batch_starts, inverse_h2, built.scratch(), chunks)
+
+
+def test_a_chain_pass_is_the_linearised_xpbd_solve_of_all_its_links_at_once():
+    # the multipliers must solve (J W J^T + alpha~) dlambda = -C for the whole chain, here set up
+    # densely with numpy from the definition of the constraint gradients
+    rng = np.random.default_rng(4)
+    n = 9
+    rest_positions = np.stack([np.arange(n) * 0.1, np.zeros(n), np.zeros(n)], axis=1)
+    x = rest_positions + rng.normal(scale=0.02, size=(n, 3))
+    inv_mass = rng.uniform(0.5, 2.0, size=n)
+    inv_mass[0] = 0.0
+    alpha, inverse_h2 = 1e-3, 1e3
+    built = constraints.chains([[np.arange(n)]], rest_positions, [[alpha]])
+    jacobian = np.zeros((n - 1, 3 * n))
+    violation = np.zeros(n - 1)
+    for e in range(n - 1):
+        d = x[e] - x[e + 1]
+        jacobian[e, 3 * e:3 * e + 3] = d / np.linalg.norm(d)
+        jacobian[e, 3 * e + 3:3 * e + 6] = -d / np.linalg.norm(d)
+        violation[e] = np.linalg.norm(d) - 0.1
+    w = np.repeat(inv_mass, 3)
+    dlambda = np.linalg.solve(jacobian @ (w[:, None] * jacobian.T) + alpha * inverse_h2 * np.eye(n - 1), -violation)
+    expected = x + (w * (jacobian.T @ dlambda)).reshape(n, 3)
+    solve_chains_once(x, inv_mass, built, inverse_h2)
+    np.testing.assert_allclose(x, expected, rtol=0, atol=1e-13)
+
+
+def test_a_straight_stretched_chain_is_restored_exactly_in_one_pass():
+    # along a line the constraints are linear, so the one solve is exact: Gauss-Seidel would take
+    # many passes to carry the correction down a 30-link chain
+    n = 31
+    rest_positions = np.stack([np.arange(n) * 0.1, np.zeros(n), np.zeros(n)], axis=1)
+    x = rest_positions * 1.2
+    inv_mass = np.ones(n)
+    inv_mass[0] = 0.0
+    solve_chains_once(x, inv_mass, constraints.chains([[np.arange(n)]], rest_positions), 1e4)
+    np.testing.assert_allclose(np.diff(x[:, 0]), 0.1, rtol=1e-12)
+    assert x[0, 0] == 0.0  # the pinned end stays
+
+
+def test_chains_pinned_at_both_ends_and_rigid_links_between_pins_are_solved_without_nan():
+    rest_positions = np.stack([np.arange(5) * 1.0, np.zeros(5), np.zeros(5)], axis=1)
+    x = rest_positions.copy()
+    x[2, 1] = 0.5  # the middle particle lifted: both its links stretched
+    inv_mass = np.array([0.0, 0.0, 1.0, 0.0, 0.0])  # link 0-1 joins two pins
+    solve_chains_once(x, inv_mass, constraints.chains([[np.arange(5)]], rest_positions), 1e4)
+    assert np.all(np.isfinite(x))
+    np.testing.assert_array_equal(x[[0, 1, 3, 4]], rest_positions[[0, 1, 3, 4]])
+    assert x[2, 1] < 0.25 and x[2, 0] == pytest.approx(2.0, abs=1e-12)  # pulled back down symmetrically
+
+
+def test_chain_batches_give_the_same_bits_for_any_split_and_reject_shared_particles():
+    positions, _ = grid_constraints(20, 15)
+    index = np.arange(300).reshape(15, 20)
+    built = constraints.chains([list(index), list(index.T)], positions)
+    rng = np.random.default_rng(2)
+    start = positions + rng.normal(scale=0.01, size=positions.shape)
+    inv_mass = rng.uniform(0.5, 2.0, size=300)
+    inv_mass[index[:, 0]] = 0.0
+    results = []
+    for chunks in (1, 2, 7):
+        x = start.copy()
+        for _ in range(3):
+            solve_chains_once(x, inv_mass, built, 3.6e5, chunks)
+        results.append(x)
+    assert np.array_equal(results[0], results[1]) and np.array_equal(results[0], results[2])
+    with pytest.raises(ConfigError):
+        constraints.chains([[index[0], index[:, 0]]], positions)  # a row and a column share particle 0
+    with pytest.raises(ConfigError):
+        constraints.chains([[index[0, :1]]], positions)  # one particle is no chain

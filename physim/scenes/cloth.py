@@ -5,16 +5,20 @@ acceleration and let the cloth pass through itself.  Here compiled kernels run t
 steps" XPBD scheme (Macklin et al. 2019)::
 
     per 4 substeps:  neighbour lists for self-collision (uniform grid, physim.grid)
-    per substep h:   wind forces per triangle   -> gathered per vertex
-                     predict  v += h (g + f / m),  x_prev = x,  x += h v
-                     solve    distance constraints, one coloured pass (physim.constraints)
+                     wind forces per triangle   -> gathered per vertex, held for 4 substeps
+    per substep h:   predict  v += h (g + f / m),  x_prev = x,  x += h v
+                     solve    shear and bend constraints, one coloured pass (physim.constraints)
+                     solve    stretch: every row of the grid, then every column, each at once
                      tethers  no particle farther from its nearest pin than at rest
                      separate particles closer than the thickness (self-collision, friction)
                      project out of ground, pole and colliders (friction)
                      velocity v = (x - x_prev) / h
 
-Every loop gathers per particle (or per triangle, or per constraint of one colour), so the result
-is bitwise the same for any thread count.  ``model="springs"`` keeps the same topology as
+Solving each row and column of stretch constraints as one tridiagonal system carries the pole's
+reaction along the whole flag in one substep, where one constraint at a time needed 40 substeps
+per frame to keep the wind-loaded edges near the pole within 1%; 8 now keep them within 0.5%.
+Every loop gathers per particle (or per triangle, or per constraint of one colour, or per chain),
+so the result is bitwise the same for any thread count.  ``model="springs"`` keeps the same topology as
 damped springs (ke, kd) integrated by any method of :mod:`physim.integrators` to show where each
 explicit method becomes unstable.
 
@@ -57,6 +61,10 @@ INITIAL_NEIGHBOURS = 32
 #: XPBD substeps between two self-collision neighbour searches: each search covers the distance two
 #: particles can close in that many speed-limited substeps (0.4 thickness per substep).
 NEIGHBOUR_REFRESH = 4
+#: XPBD substeps the wind forces are held for (computed on the first): they change on the time scale
+#: of the flapping and the gusts (~1 s), far above 4 substeps; a divisor of NEIGHBOUR_REFRESH, so
+#: the refreshes fall on the same substeps with and without self-collision (docs/physics/cloth.md).
+WIND_REFRESH = 4
 #: Divergence bounds: no cloth here moves this fast (m/s) or stretches an edge this much (relative).
 MAX_SPEED = 500.0
 MAX_STRAIN = 10.0
@@ -67,8 +75,9 @@ KINDS = ("stretch", "shear", "bend")
 MODELS = ("xpbd", "springs")
 LAYOUTS = ("flag", "sheet")
 PINS = ("pole", "corners", None)
-#: Substeps per step of both models: below 1% stretch for the default flag (docs/physics/cloth.md).
-DEFAULT_SUBSTEPS = 40
+#: Substeps per step: xpbd (the stretch solved along rows and columns at once) keeps the default
+#: flag below 0.5% stretch with 8; the springs keep the 40 of their stability study (docs/physics/cloth.md).
+DEFAULT_SUBSTEPS = {"xpbd": 8, "springs": 40}
 # Gusts: G(s) = sum a_k sin(2 pi f r_k s + phi_k) / sum a_k with these ratios r_k and weights a_k.
 _GUST_RATIOS = np.array([1.0, 1.93, 3.71])
 _GUST_WEIGHTS = np.array([1.0, 0.6, 0.35])
@@ -477,19 +486,39 @@ def _triangle_forces_range(start, end, x, v, triangles, wx, wy, wz, air, out):
         out[t, 2] = fz
 
 
-@numba.njit(cache=True, error_model="numpy", parallel=True)
-def triangle_wind_forces(x, v, triangles, wx, wy, wz, air, out, chunks):
-    """A third of each triangle's aerodynamic force, ``out`` (T, 3) in N: what each vertex receives.
+@numba.njit(cache=True, error_model="numpy")
+def _gather_wind_range(start, end, triangle_forces, vertex_triangle_start, vertex_triangles, out):
+    for i in range(start, end):
+        fx, fy, fz = 0.0, 0.0, 0.0
+        for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
+            t = vertex_triangles[e]
+            fx += triangle_forces[t, 0]
+            fy += triangle_forces[t, 1]
+            fz += triangle_forces[t, 2]
+        out[i, 0] = fx
+        out[i, 1] = fy
+        out[i, 2] = fz
 
-    ``air`` = (density kg/m^3, drag coefficient, lift coefficient, ...); (wx, wy, wz) the wind, m/s.
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, vertex_triangle_start, vertex_triangles, out,
+                chunks):
+    """The aerodynamic force on every vertex, ``out`` (N, 3) in N: a third of each of its triangles'.
+
+    ``air`` = (density kg/m^3, drag coefficient, lift coefficient, ...); (wx, wy, wz) the wind, m/s;
+    ``triangle_forces`` (T, 3) is scratch (each triangle's third, then gathered per vertex).
     """
-    n = triangles.shape[0]
+    n_triangles, n = triangles.shape[0], x.shape[0]
     if chunks > 1:
         for chunk in prange(chunks):
+            start, end = _chunk(0, n_triangles, chunk, chunks)
+            _triangle_forces_range(start, end, x, v, triangles, wx, wy, wz, air, triangle_forces)
+        for chunk in prange(chunks):
             start, end = _chunk(0, n, chunk, chunks)
-            _triangle_forces_range(start, end, x, v, triangles, wx, wy, wz, air, out)
+            _gather_wind_range(start, end, triangle_forces, vertex_triangle_start, vertex_triangles, out)
     else:
-        _triangle_forces_range(0, n, x, v, triangles, wx, wy, wz, air, out)
+        _triangle_forces_range(0, n_triangles, x, v, triangles, wx, wy, wz, air, triangle_forces)
+        _gather_wind_range(0, n, triangle_forces, vertex_triangle_start, vertex_triangles, out)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -497,8 +526,7 @@ def triangle_wind_forces(x, v, triangles, wx, wy, wz, air, out, chunks):
 # ----------------------------------------------------------------------------------------------
 
 @numba.njit(cache=True, error_model="numpy")
-def _predict_range(start, end, x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles, aero,
-                   inv_mass, gravity, h, decay, speed_limit, touched):
+def _predict_range(start, end, x, v, previous, forces, inv_mass, gravity, h, decay, speed_limit, touched):
     for i in range(start, end):
         previous[i, 0] = x[i, 0]
         previous[i, 1] = x[i, 1]
@@ -507,16 +535,9 @@ def _predict_range(start, end, x, v, previous, triangle_forces, vertex_triangle_
         w = inv_mass[i]
         if w == 0.0:
             continue
-        fx, fy, fz = 0.0, 0.0, 0.0
-        if aero:  # written out: through an inlined helper returning a tuple this loop ran 1.5x slower
-            for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
-                t = vertex_triangles[e]
-                fx += triangle_forces[t, 0]
-                fy += triangle_forces[t, 1]
-                fz += triangle_forces[t, 2]
-        vx = decay * (v[i, 0] + h * (gravity[0] + w * fx))
-        vy = decay * (v[i, 1] + h * (gravity[1] + w * fy))
-        vz = decay * (v[i, 2] + h * (gravity[2] + w * fz))
+        vx = decay * (v[i, 0] + h * (gravity[0] + w * forces[i, 0]))
+        vy = decay * (v[i, 1] + h * (gravity[1] + w * forces[i, 1]))
+        vz = decay * (v[i, 2] + h * (gravity[2] + w * forces[i, 2]))
         if speed_limit > 0.0:
             speed = math.sqrt(vx * vx + vy * vy + vz * vz)
             if speed > speed_limit:
@@ -537,17 +558,14 @@ def _velocities_range(start, end, x, v, previous, inv_mass, inverse_h):
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def _predict(x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles, aero, inv_mass, gravity,
-             h, decay, speed_limit, touched, chunks):
+def _predict(x, v, previous, forces, inv_mass, gravity, h, decay, speed_limit, touched, chunks):
     n = x.shape[0]
     if chunks > 1:
         for chunk in prange(chunks):
             start, end = _chunk(0, n, chunk, chunks)
-            _predict_range(start, end, x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles,
-                           aero, inv_mass, gravity, h, decay, speed_limit, touched)
+            _predict_range(start, end, x, v, previous, forces, inv_mass, gravity, h, decay, speed_limit, touched)
     else:
-        _predict_range(0, n, x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles, aero,
-                       inv_mass, gravity, h, decay, speed_limit, touched)
+        _predict_range(0, n, x, v, previous, forces, inv_mass, gravity, h, decay, speed_limit, touched)
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
@@ -569,26 +587,32 @@ def _finish(x, v, previous, inv_mass, inverse_h, margin, friction, ground, groun
 
 @numba.njit(cache=True, error_model="numpy")
 def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, chunks,
-               inv_mass, gravity, pairs, rest_lengths, compliance, colour_starts, anchors, anchor_lengths,
+               inv_mass, gravity, pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts,
+               chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths,
                triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
                self_collision, neighbours, counts, thickness, self_friction,
                margin, friction, ground, ground_height, spheres, capsules, boxes,
-               previous, triangle_forces, corrections, touched):
+               previous, triangle_forces, vertex_forces, corrections, touched):
     """Advance positions ``x`` and velocities ``v`` (N, 3) by ``substeps`` XPBD substeps of ``h`` s.
 
     ``decay`` = exp(-linear_damping h); ``speed_limit`` (m/s) caps particle speeds (0: none);
-    ``clock`` (1,) s is the gust time and advances by substeps h.  The last four arrays are scratch.
+    ``clock`` (1,) s is the gust time and advances by substeps h; ``shares`` are the constraints'
+    :func:`physim.constraints.weights` for h.  The wind forces are computed on every
+    WIND_REFRESH-th substep of the call and held in between.  The last five arrays are scratch
+    (``vertex_forces`` must be zero when the air density is).
     """
     inverse_h = 1.0 / h
     inverse_h2 = inverse_h * inverse_h
     aero = air[0] > 0.0
     for step in range(substeps):
-        if aero:
+        if aero and step % WIND_REFRESH == 0:
             wx, wy, wz = gusty_wind(wind, clock[0] + step * h, air, gust_ratios, gust_weights, gust_phases)
-            triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
-        _predict(x, v, previous, triangle_forces, vertex_triangle_start, vertex_triangles, aero, inv_mass, gravity,
-                 h, decay, speed_limit, touched, chunks)
-        constraints.solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h2, chunks)
+            wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, vertex_triangle_start, vertex_triangles,
+                        vertex_forces, chunks)
+        _predict(x, v, previous, vertex_forces, inv_mass, gravity, h, decay, speed_limit, touched, chunks)
+        constraints.project(x, pairs, rest_lengths, shares, colour_starts, chunks)
+        constraints.solve_chains(x, inv_mass, chain_particles, chain_starts, chain_rest_lengths, chain_compliance,
+                                 chain_batch_starts, inverse_h2, chain_scratch, chunks)
         constraints.solve_tethers(x, anchors, anchor_lengths, chunks)
         if self_collision:
             separate(x, previous, inv_mass, neighbours, counts, thickness, self_friction, corrections, touched,
@@ -891,7 +915,14 @@ class ClothModel:
     rest_positions : ndarray (N, 3)
         Initial positions (m).
     pairs, rest_lengths, compliance, colour_starts : arrays
-        Distance constraints sorted by colour (:class:`physim.constraints.DistanceConstraints`).
+        Distance constraints (:class:`physim.constraints.DistanceConstraints`).  xpbd: the shear
+        and bend constraints sorted by colour, then the stretch constraints (outside every colour:
+        they are solved as ``chains``); springs: all of them sorted by particle.
+    chains : physim.constraints.Chains
+        xpbd: the stretch constraints as the rows of the grid (one batch) and its columns (the
+        other), each chain solved at once; springs: none.
+    chain_scratch : ndarray (P, 5)
+        Work buffer of the chain solve.
     kinds : ndarray (M,) int64
         0 stretch, 1 shear, 2 bend.
     anchors, anchor_lengths : ndarray (N,)
@@ -929,7 +960,10 @@ class ClothModel:
         Run the kernels' loops in parallel (N >= ``PARALLEL_THRESHOLD``).
     neighbour_lists : NeighbourLists
         Self-collision neighbours (searched every step, or every NEIGHBOUR_REFRESH xpbd substeps).
-    previous, triangle_forces, corrections, spring_forces, normals, touched
+    shares, shares_substep : ndarray (M, 2), (1,)
+        xpbd: the constraints' correction shares (:func:`physim.constraints.weights`) for the
+        substep ``shares_substep[0]`` (s), recomputed when a step uses another substep.
+    previous, triangle_forces, vertex_forces, corrections, spring_forces, normals, touched
         Scratch buffers.
     """
 
@@ -942,6 +976,8 @@ class ClothModel:
     rest_lengths: np.ndarray
     compliance: np.ndarray
     colour_starts: np.ndarray
+    chains: constraints.Chains
+    chain_scratch: np.ndarray
     kinds: np.ndarray
     anchors: np.ndarray
     anchor_lengths: np.ndarray
@@ -975,6 +1011,9 @@ class ClothModel:
     parallel: bool
     previous: np.ndarray
     triangle_forces: np.ndarray
+    vertex_forces: np.ndarray
+    shares: np.ndarray
+    shares_substep: np.ndarray
     corrections: np.ndarray
     spring_forces: np.ndarray
     normals: np.ndarray
@@ -1035,7 +1074,22 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
 
     pairs, kinds, triangles = grid_topology(nx, ny)
     rest = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
-    built = constraints.build(pairs, rest, np.asarray(p["compliance"])[kinds], n)
+    alpha = np.asarray(p["compliance"])[kinds]
+    stretch = kinds == KINDS.index("stretch")
+    if p["model"] == "xpbd":
+        # the stretch constraints run as row and column chains, each solved at once (solve_chains);
+        # they follow the coloured shear and bend constraints in ``pairs``, outside every colour
+        index = np.arange(n).reshape(ny, nx)
+        rows_and_columns = [list(index)] + ([list(index.T)] if ny >= 2 else [])
+        chains = constraints.chains(rows_and_columns, positions,
+                                    [[p["compliance"][0]] * len(batch) for batch in rows_and_columns])
+        coloured = constraints.build(pairs[~stretch], rest[~stretch], alpha[~stretch], n)
+        order = np.concatenate([np.flatnonzero(~stretch)[coloured.order], np.flatnonzero(stretch)])
+        built = constraints.DistanceConstraints(pairs[order], rest[order], alpha[order], coloured.colour_starts,
+                                                order)
+    else:
+        chains = constraints.chains([], positions)
+        built = constraints.build(pairs, rest, alpha, n)
     first_start, second_start, second = np.zeros(n + 1, dtype=np.int64), np.zeros(n + 1, dtype=np.int64), \
         np.zeros(0, dtype=np.int64)
     if p["model"] == "springs":
@@ -1071,7 +1125,7 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
     model = ClothModel(
         nx=nx, ny=ny, mass=mass, inv_mass=inv_mass, rest_positions=positions.copy(),
         pairs=built.pairs, rest_lengths=built.rest_lengths, compliance=built.compliance,
-        colour_starts=built.colour_starts, kinds=kinds, anchors=anchors, anchor_lengths=anchor_lengths,
+        colour_starts=built.colour_starts, chains=chains, chain_scratch=chains.scratch(), kinds=kinds, anchors=anchors, anchor_lengths=anchor_lengths,
         stiffness=stiffness, damping=damping,
         first_start=first_start, second_start=second_start, second=second,
         triangles=triangles, vertex_triangle_start=triangle_start, vertex_triangles=vertex_triangles,
@@ -1087,7 +1141,8 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         self_collision=p["self_collision"], thickness=p["thickness"], self_friction=p["self_friction"],
         model=model_name, integrator=integrator.name, substeps=p["substeps"],
         linear_damping=p["linear_damping"], parallel=n >= PARALLEL_THRESHOLD,
-        previous=np.zeros((n, 3)), triangle_forces=np.zeros((triangles.shape[0], 3)),
+        previous=np.zeros((n, 3)), triangle_forces=np.zeros((triangles.shape[0], 3)), vertex_forces=np.zeros((n, 3)),
+        shares=np.zeros((m, 2)), shares_substep=np.zeros(1),
         corrections=np.zeros((n, 3)), spring_forces=np.zeros((m, 3)), normals=np.zeros((n, 3)),
         neighbour_lists=NeighbourLists(n, p["thickness"]),
         touched=np.zeros(n, dtype=np.uint8),
@@ -1113,8 +1168,12 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
     """Advance ``state`` by ``dt`` seconds in ``model.substeps`` substeps (in place)."""
     chunks = numba.get_num_threads() if model.parallel else 1
     lists = model.neighbour_lists
+    chains = model.chains
     h = dt / model.substeps
     if model.model == "xpbd":
+        if model.shares_substep[0] != h:
+            constraints.weights(model.inv_mass, model.pairs, model.compliance, 1.0 / (h * h), model.shares)
+            model.shares_substep[0] = h
         # with self-collision the speed limit bounds how far particles close per substep, so the
         # neighbours are searched every NEIGHBOUR_REFRESH substeps within a few thicknesses
         speed_limit = SPEED_LIMIT_FRACTION * model.thickness / h if model.self_collision else 0.0
@@ -1125,14 +1184,16 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
                 lists.find(state.positions, _search_radius(model, state, substeps * h, speed_limit), chunks)
             xpbd_frame(state.positions, state.velocities, state.wind, state.clock, h, substeps,
                        math.exp(-model.linear_damping * h), speed_limit, chunks,
-                       model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.compliance,
-                       model.colour_starts, model.anchors, model.anchor_lengths, model.triangles,
+                       model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.shares,
+                       model.colour_starts, chains.particles, chains.starts, chains.rest_lengths,
+                       chains.compliance, chains.batch_starts, model.chain_scratch, model.anchors, model.anchor_lengths, model.triangles,
                        model.vertex_triangle_start, model.vertex_triangles,
                        model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
                        model.self_collision, lists.neighbours, lists.counts, model.thickness,
                        model.self_friction, model.margin, model.friction, model.ground, model.ground_height,
                        model.spheres, model.capsules, model.boxes,
-                       model.previous, model.triangle_forces, model.corrections, model.touched)
+                       model.previous, model.triangle_forces, model.vertex_forces, model.corrections,
+                       model.touched)
         return
     if model.self_collision:
         lists.find(state.positions, _search_radius(model, state, dt, math.inf), chunks)
@@ -1251,7 +1312,7 @@ class Cloth(Scene):
     integrator : str
         A method of :data:`physim.integrators.METHODS` (springs model only).
     substeps : int or None
-        Substeps per :meth:`step`; default 40 (both models).
+        Substeps per :meth:`step`; default 8 (xpbd) or 40 (springs).
     compliance : float or [stretch, shear, bend]
         XPBD compliance (m/N), >= 0; 0 is inextensible.  Default [0, 1e-4, 1e-2].
     stiffness, damping : float or [stretch, shear, bend]
@@ -1328,7 +1389,7 @@ class Cloth(Scene):
         if thickness >= spacing:
             raise ConfigError(f"thickness must be below the shortest rest length, the spacing {spacing:g} m "
                               f"(got {thickness:g})")
-        substeps = DEFAULT_SUBSTEPS if substeps is None else substeps
+        substeps = DEFAULT_SUBSTEPS[model] if substeps is None else substeps
         for name, flag in (("ground", ground), ("self_collision", self_collision)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ConfigError(f"{name} must be True or False (got {flag!r})")
