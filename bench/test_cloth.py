@@ -11,7 +11,8 @@ Goals (issue #6, 2 threads):
   128.  Warp and Taichi (the ``peers`` extra) run the same problem in the same session when they
   are installed, with kernels written here after the ones Warp ships: per spring a Hooke plus
   dashpot force scattered with atomics, then per particle a semi-implicit Euler step (float32,
-  as there).  physim runs float64 and gathers the spring forces per particle instead.
+  as there).  physim runs float64 and adds each spring's force to both its ends row by row, one
+  block of rows per thread (no atomics).
 
 The goals are checked on the median frame time (the machine is shared).  Run:
 ``NUMBA_NUM_THREADS=2 python -m pytest bench/test_cloth.py --benchmark-only -o addopts= -s``

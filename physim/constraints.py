@@ -27,9 +27,6 @@ parallel loop, in place, with no atomics; the colours run one after the other.  
 the writes inside a colour cannot change the result, so the solve gives the same bits for any
 thread count.  A cloth grid needs 12 colours (each particle has 12 constraints), the least
 possible.
-
-Forces along the same topology (the "springs" model of the cloth scene) run in particle order
-instead, over the constraints each particle starts (:func:`incidence`).
 """
 
 from __future__ import annotations
@@ -216,22 +213,6 @@ def solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h
                                x, inv_mass, pairs, rest_lengths, compliance, inverse_h2)
         else:
             _project_range(start, end, x, inv_mass, pairs, rest_lengths, compliance, inverse_h2)
-
-
-def incidence(pairs: np.ndarray, n_particles: int) -> np.ndarray:
-    """Where each particle's constraints start, for constraints sorted by their first particle.
-
-    Returns
-    -------
-    first_start : ndarray (N+1,) int64
-        Constraints ``first_start[i]:first_start[i+1]`` have ``pairs[k, 0] == i``.
-    """
-    pairs = np.ascontiguousarray(pairs, dtype=np.int64)
-    if np.any(np.diff(pairs[:, 0]) < 0):
-        raise ConfigError("incidence needs pairs sorted by their first particle")
-    first_start = np.zeros(n_particles + 1, dtype=np.int64)
-    np.cumsum(np.bincount(pairs[:, 0], minlength=n_particles), out=first_start[1:])
-    return first_start
 
 
 @numba.njit(cache=True, error_model="numpy")

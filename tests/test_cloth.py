@@ -275,6 +275,39 @@ def spring_sheet(integrator, substeps, stiffness=1000.0):
                  ground=False, air_density=0.0, self_collision=False)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_spring_accelerations_are_hooke_plus_dashpot_on_every_grid_spring(threads):
+    """The row-by-row force pass against a plain per-spring sum over the grid's pairs."""
+    from physim.scenes.cloth import grid_topology, spring_accelerations, spring_arguments
+
+    stiffness, damping = [1000.0, 300.0, 50.0], [10.0, 3.0, 0.5]  # per kind: different on purpose
+    cloth = Cloth(nx=64, ny=40, spacing=0.1, areal_density=10.0, model="springs", stiffness=stiffness,
+                  damping=damping, layout="sheet", pinned="corners", ground=False, air_density=0.0,
+                  self_collision=False)
+    rest_positions = cloth.positions.copy()
+    rng = np.random.default_rng(3)
+    x = rest_positions + rng.normal(0.0, 0.01, rest_positions.shape)  # every spring stretched or compressed
+    v = rng.normal(0.0, 0.5, rest_positions.shape)
+    out = np.zeros_like(x)
+    spring_accelerations(x, v, 0.0, out, *spring_arguments(cloth.model, cloth.state, threads))  # threads parts
+
+    pairs, kinds, _ = grid_topology(64, 40)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = x[i] - x[j]
+    length = np.linalg.norm(d, axis=1)
+    n = d / length[:, None]
+    rest = np.linalg.norm(rest_positions[i] - rest_positions[j], axis=1)
+    f = np.asarray(stiffness)[kinds] * (length - rest) + np.asarray(damping)[kinds] * np.einsum(
+        "ij,ij->i", n, v[i] - v[j])
+    force = np.zeros_like(x)
+    np.add.at(force, j, f[:, None] * n)
+    np.add.at(force, i, -f[:, None] * n)
+    inv_mass = cloth.model.inv_mass
+    expected = np.where(inv_mass[:, None] > 0.0, cloth.model.gravity + inv_mass[:, None] * force, 0.0)
+    np.testing.assert_allclose(out, expected, rtol=0.0, atol=1e-9 * np.abs(expected).max())
+    assert np.abs(expected).max() > 100.0  # the springs dominate gravity: the check has teeth
+
+
 def stable(integrator, substeps, stiffness=1000.0, frames=120):
     """Two seconds without SimulationDiverged."""
     scene = spring_sheet(integrator, substeps, stiffness)

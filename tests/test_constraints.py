@@ -96,15 +96,6 @@ def test_tethers_pull_only_overstretched_particles_back_to_their_length():
     np.testing.assert_allclose(x[2], [0.0, 1.0, 0.0])  # 1 m away with a 2 m tether: slack, untouched
 
 
-def test_incidence_gives_each_particle_its_constraints():
-    pairs = np.array([[0, 2], [1, 0], [1, 2], [2, 1]])
-    first_start = constraints.incidence(pairs, 4)  # particle 3 starts none
-    for i in range(4):
-        assert set(range(first_start[i], first_start[i + 1])) == {k for k in range(4) if pairs[k, 0] == i}
-    with pytest.raises(ConfigError):
-        constraints.incidence(pairs[::-1], 3)  # not sorted by the first particle
-
-
 @pytest.mark.parametrize("pairs, rest, compliance", [
     (np.array([[0, 0]]), 1.0, 0.0),          # a particle with itself
     (np.array([[0, 5]]), 1.0, 0.0),          # index out of range

@@ -13,10 +13,11 @@ steps" XPBD scheme (Macklin et al. 2019)::
                      project out of ground, pole and colliders (friction)
                      velocity v = (x - x_prev) / h
 
-Every loop gathers per particle (or per triangle, or per constraint of one colour), so the result
-is bitwise the same for any thread count.  ``model="springs"`` keeps the same topology as
-damped springs (ke, kd) integrated by any method of :mod:`physim.integrators` to show where each
-explicit method becomes unstable.
+Every parallel loop writes only its own items (it gathers per particle, per triangle or per
+constraint of one colour), so the result is bitwise the same for any thread count.
+``model="springs"`` keeps the same topology as damped springs (ke, kd) integrated by any method
+of :mod:`physim.integrators` to show where each explicit method becomes unstable; its forces run
+row by row over the grid's six spring families, in blocks of whole rows (:func:`_springs_rows`).
 
 Layout (SI, y up): ``layout="flag"`` hangs the grid in the x-y plane from the pole (a capsule
 on the y axis standing on the ground y = 0), columns along +x, rows downward from
@@ -602,37 +603,93 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, chunks,
 # Springs model
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _spring_force(xi, yi, zi, ui, vi, wi, j, x, v, rest_length, stiffness, damping):
-    """Force (N) on particle j of a spring (``rest_length`` m, N/m, N s/m) from a particle at
-    (xi, yi, zi) moving at (ui, vi, wi); that particle receives the opposite."""
-    dx, dy, dz = xi - x[j, 0], yi - x[j, 1], zi - x[j, 2]
-    length = math.sqrt(dx * dx + dy * dy + dz * dz)
-    inverse = 1.0 / length if length > 0.0 else 0.0  # a select, not a branch: 1.3x faster
-    dx, dy, dz = dx * inverse, dy * inverse, dz * inverse
-    rate = dx * (ui - v[j, 0]) + dy * (vi - v[j, 1]) + dz * (wi - v[j, 2])
-    f = stiffness * (length - rest_length) + damping * rate  # Hooke plus dashpot
-    return f * dx, f * dy, f * dz
+#: The grid's six spring families, as (row step, column step, kind) from a spring's first particle
+#: to its second (the springs of :func:`grid_topology`): stretch along rows and along columns, the
+#: two shears, bend along rows and along columns.
+SPRING_FAMILIES = np.array([[0, 1, 0], [1, 0, 0], [1, 1, 1], [1, -1, 1], [0, 2, 2], [2, 0, 2]], dtype=np.int64)
+#: The largest row step of a family: a row's forces are complete once the rows up to it are done.
+FAMILY_ROWS = 2
+
+
+def family_rest_lengths(positions: np.ndarray, nx: int, ny: int) -> np.ndarray:
+    """Rest lengths (m) of the spring of each family from each particle, (6, N); 0 where none."""
+    n = nx * ny
+    rows, columns = np.divmod(np.arange(n), nx)
+    rest = np.zeros((SPRING_FAMILIES.shape[0], n))
+    for family, (row_step, column_step, _) in enumerate(SPRING_FAMILIES):
+        first = np.flatnonzero((rows + row_step < ny) & (columns + column_step >= 0) & (columns + column_step < nx))
+        rest[family, first] = np.linalg.norm(positions[first] - positions[first + row_step * nx + column_step], axis=1)
+    return rest
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _springs_range(start, end, x, v, acceleration, h, integrate, x_next, v_next, touched, inv_mass, gravity,
-                   linear_damping, pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach, totals,
-                   aero, triangle_forces, vertex_triangle_start, vertex_triangles):
-    """Accelerations of particles ``start:end``; with ``integrate`` also their symplectic Euler step.
+def _to_columns(x, v, columns):
+    """Copy positions and velocities (N, 3) into ``columns`` (6, N): x, y, z, vx, vy, vz rows."""
+    n = x.shape[0]
+    for i in range(n):
+        for axis in range(3):
+            columns[axis, i] = x[i, axis]
+            columns[3 + axis, i] = v[i, axis]
 
-    One pass in particle order over the springs, each starting at its lower-index particle: a
-    spring's force is added to both ends' totals (N, 3) at once, so it is computed once and never
-    stored.  A particle's springs to lower indices were all met before it, so its total is
-    complete as soon as its own springs are done, and it is stepped right away.  Only the
-    particles ``start:end`` are written; the springs reaching in from the ``reach`` particles
-    before ``start`` are computed here too (and those leaving past ``end`` by the next part), so
-    no two parallel parts write one place.  Every total sums the triangles' shares, then the
-    springs in index order, whatever the parts, so the result does not depend on the thread
-    count.  The step writes ``x_next``/``v_next``: another part still reads ``x``/``v``.  It is
-    the arithmetic of ``physim.integrators``' symplectic Euler kernel, component by component.
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _family_row(columns, totals, buffer, family, row, nx, ny, rest, stiffness, damping, row_start, row_end):
+    """The springs of ``family`` that start in ``row``: forces into ``buffer`` (3, nx), then added to
+    the totals (3, N) of their ends that lie in rows ``row_start:row_end``.
+
+    Three loops over contiguous columns, each vectorised by the compiler (the (6, N) columns and
+    the (3, N) totals make every access a unit stride).
     """
-    for i in range(start, end):
+    row_step, column_step, kind = SPRING_FAMILIES[family, 0], SPRING_FAMILIES[family, 1], SPRING_FAMILIES[family, 2]
+    if row + row_step >= ny:
+        return
+    start = row * nx + max(0, -column_step)
+    count = nx - abs(column_step)
+    offset = row_step * nx + column_step
+    k, c = stiffness[kind], damping[kind]
+    for t in range(count):
+        i = start + t
+        j = i + offset
+        dx, dy, dz = columns[0, i] - columns[0, j], columns[1, i] - columns[1, j], columns[2, i] - columns[2, j]
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        inverse = 1.0 / length if length > 0.0 else 0.0
+        dx, dy, dz = dx * inverse, dy * inverse, dz * inverse
+        rate = dx * (columns[3, i] - columns[3, j]) + dy * (columns[4, i] - columns[4, j]) + \
+            dz * (columns[5, i] - columns[5, j])
+        f = k * (length - rest[family, i]) + c * rate  # Hooke plus dashpot; -f on i, +f on j
+        buffer[0, t] = f * dx
+        buffer[1, t] = f * dy
+        buffer[2, t] = f * dz
+    if row >= row_start:
+        for t in range(count):
+            totals[0, start + t] -= buffer[0, t]
+            totals[1, start + t] -= buffer[1, t]
+            totals[2, start + t] -= buffer[2, t]
+    if row_start <= row + row_step < row_end:
+        for t in range(count):
+            totals[0, start + offset + t] += buffer[0, t]
+            totals[1, start + offset + t] += buffer[1, t]
+            totals[2, start + offset + t] += buffer[2, t]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate,
+                  contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffer,
+                  aero, triangle_forces, vertex_triangle_start, vertex_triangles):
+    """Accelerations ``acceleration`` (N, 3) of the particles in rows ``row_start:row_end``; with
+    ``integrate`` also their symplectic Euler step of ``h`` s.
+
+    Rows in order, the six families of each row in order: a particle's total is complete once its
+    own row is done (the springs ending at it start at most FAMILY_ROWS rows before), and it is
+    stepped right away.  Only these rows' totals are written; the springs reaching in from the
+    FAMILY_ROWS rows before are computed here again, so no two parallel parts write one place.
+    Every total adds the triangles' wind shares, then the springs in one fixed order, whatever the
+    parts, so the result does not depend on the thread count.  The step reads ``columns`` (another
+    part reads them too) and writes the new state into ``x``, ``v`` (N, 3) and ``next_columns``;
+    with ``contacts`` it keeps the old positions in ``previous`` and clears ``touched``.  It is the
+    arithmetic of ``physim.integrators``' symplectic Euler kernel, component by component.
+    """
+    for i in range(row_start * nx, row_end * nx):
         fx, fy, fz = 0.0, 0.0, 0.0
         if aero:
             for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
@@ -640,78 +697,72 @@ def _springs_range(start, end, x, v, acceleration, h, integrate, x_next, v_next,
                 fx += triangle_forces[t, 0]
                 fy += triangle_forces[t, 1]
                 fz += triangle_forces[t, 2]
-        totals[i, 0] = fx
-        totals[i, 1] = fy
-        totals[i, 2] = fz
-    for k in range(first_start[max(start - reach, 0)], first_start[start]):  # springs reaching in
-        i, j = pairs[k, 0], pairs[k, 1]
-        if start <= j < end:
-            kind = kinds[k]
-            fx, fy, fz = _spring_force(x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2], j, x, v,
-                                       rest_lengths[k], stiffness[kind], damping[kind])
-            totals[j, 0] += fx
-            totals[j, 1] += fy
-            totals[j, 2] += fz
-    for i in range(start, end):
-        fx, fy, fz = totals[i, 0], totals[i, 1], totals[i, 2]
-        xi, yi, zi, ui, vi, wi = x[i, 0], x[i, 1], x[i, 2], v[i, 0], v[i, 1], v[i, 2]
-        for k in range(first_start[i], first_start[i + 1]):
-            j, kind = ends[k], kinds[k]
-            sx, sy, sz = _spring_force(xi, yi, zi, ui, vi, wi, j, x, v, rest_lengths[k], stiffness[kind],
-                                       damping[kind])
-            fx -= sx
-            fy -= sy
-            fz -= sz
-            if j < end:
-                totals[j, 0] += sx
-                totals[j, 1] += sy
-                totals[j, 2] += sz
-        w = inv_mass[i]
-        if w != 0.0:
-            ax = gravity[0] + w * fx - linear_damping * ui
-            ay = gravity[1] + w * fy - linear_damping * vi
-            az = gravity[2] + w * fz - linear_damping * wi
-        else:
-            ax, ay, az = 0.0, 0.0, 0.0
-        acceleration[i, 0] = ax
-        acceleration[i, 1] = ay
-        acceleration[i, 2] = az
-        if integrate:
-            touched[i] = 0
-            velocity = ui + h * ax
-            v_next[i, 0] = velocity
-            x_next[i, 0] = xi + h * velocity
-            velocity = vi + h * ay
-            v_next[i, 1] = velocity
-            x_next[i, 1] = yi + h * velocity
-            velocity = wi + h * az
-            v_next[i, 2] = velocity
-            x_next[i, 2] = zi + h * velocity
+        totals[0, i] = fx
+        totals[1, i] = fy
+        totals[2, i] = fz
+    for row in range(max(row_start - FAMILY_ROWS, 0), row_end):
+        # one call per family, so each inlined copy has constant offsets (1.15x faster than a loop)
+        _family_row(columns, totals, buffer, 0, row, nx, ny, rest, stiffness, damping, row_start, row_end)
+        _family_row(columns, totals, buffer, 1, row, nx, ny, rest, stiffness, damping, row_start, row_end)
+        _family_row(columns, totals, buffer, 2, row, nx, ny, rest, stiffness, damping, row_start, row_end)
+        _family_row(columns, totals, buffer, 3, row, nx, ny, rest, stiffness, damping, row_start, row_end)
+        _family_row(columns, totals, buffer, 4, row, nx, ny, rest, stiffness, damping, row_start, row_end)
+        _family_row(columns, totals, buffer, 5, row, nx, ny, rest, stiffness, damping, row_start, row_end)
+        if row < row_start:
+            continue
+        for i in range(row * nx, row * nx + nx):
+            w = inv_mass[i]
+            u0, u1, u2 = columns[3, i], columns[4, i], columns[5, i]
+            if w != 0.0:
+                a0 = gravity[0] + w * totals[0, i] - linear_damping * u0
+                a1 = gravity[1] + w * totals[1, i] - linear_damping * u1
+                a2 = gravity[2] + w * totals[2, i] - linear_damping * u2
+            else:
+                a0, a1, a2 = 0.0, 0.0, 0.0
+            acceleration[i, 0] = a0
+            acceleration[i, 1] = a1
+            acceleration[i, 2] = a2
+            if integrate:
+                if contacts:
+                    previous[i, 0] = columns[0, i]
+                    previous[i, 1] = columns[1, i]
+                    previous[i, 2] = columns[2, i]
+                    touched[i] = 0
+                velocity = u0 + h * a0
+                position = columns[0, i] + h * velocity
+                v[i, 0] = next_columns[3, i] = velocity
+                x[i, 0] = next_columns[0, i] = position
+                velocity = u1 + h * a1
+                position = columns[1, i] + h * velocity
+                v[i, 1] = next_columns[4, i] = velocity
+                x[i, 1] = next_columns[1, i] = position
+                velocity = u2 + h * a2
+                position = columns[2, i] + h * velocity
+                v[i, 2] = next_columns[5, i] = velocity
+                x[i, 2] = next_columns[2, i] = position
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def _spring_pass(x, v, acceleration, h, integrate, x_next, v_next, touched, inv_mass, gravity, linear_damping,
-                 pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach, totals, aero,
-                 triangle_forces, vertex_triangle_start, vertex_triangles, chunks):
-    """:func:`_springs_range` over all particles in ``chunks`` parallel parts: one parallel loop."""
-    n = x.shape[0]
+def _spring_pass(nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, contacts, touched,
+                 inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers, aero, triangle_forces,
+                 vertex_triangle_start, vertex_triangles, chunks):
+    """:func:`_springs_rows` over all rows, in ``chunks`` parallel parts of whole rows: one parallel loop."""
     if chunks > 1:
         for chunk in prange(chunks):
-            start, end = _chunk(0, n, chunk, chunks)
-            _springs_range(start, end, x, v, acceleration, h, integrate, x_next, v_next, touched, inv_mass,
-                           gravity, linear_damping, pairs, ends, kinds, rest_lengths, stiffness, damping,
-                           first_start, reach, totals, aero, triangle_forces, vertex_triangle_start,
-                           vertex_triangles)
+            row_start, row_end = _chunk(0, ny, chunk, chunks)
+            _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previous, acceleration, h,
+                          integrate, contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping,
+                          totals, buffers[chunk], aero, triangle_forces, vertex_triangle_start, vertex_triangles)
     else:
-        _springs_range(0, n, x, v, acceleration, h, integrate, x_next, v_next, touched, inv_mass, gravity,
-                       linear_damping, pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach,
-                       totals, aero, triangle_forces, vertex_triangle_start, vertex_triangles)
+        _springs_rows(0, ny, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, contacts,
+                      touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers[0],
+                      aero, triangle_forces, vertex_triangle_start, vertex_triangles)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def spring_accelerations(x, v, t, out, pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach,
-                         inv_mass, gravity, linear_damping, triangles, vertex_triangle_start, vertex_triangles, wind, air, gust_ratios,
-                         gust_weights, gust_phases, totals, triangle_forces, touched, chunks):
+def spring_accelerations(x, v, t, out, nx, ny, rest, stiffness, damping, inv_mass, gravity, linear_damping,
+                         triangles, vertex_triangle_start, vertex_triangles, wind, air, gust_ratios, gust_weights,
+                         gust_phases, columns, totals, buffers, triangle_forces, touched, chunks):
     """Accelerations ``out`` (N, 3) in m/s^2 of the spring cloth: springs, wind, gravity, linear drag.
 
     The ``accel(x, v, t, out, *args)`` of :mod:`physim.integrators`: :func:`_spring_pass` without
@@ -721,8 +772,9 @@ def spring_accelerations(x, v, t, out, pairs, ends, kinds, rest_lengths, stiffne
     if aero:
         wx, wy, wz = gusty_wind(wind, t, air, gust_ratios, gust_weights, gust_phases)
         triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
-    _spring_pass(x, v, out, 0.0, False, x, v, touched, inv_mass, gravity, linear_damping, pairs, ends, kinds,
-                 rest_lengths, stiffness, damping, first_start, reach, totals, aero, triangle_forces,
+    _to_columns(x, v, columns)
+    _spring_pass(nx, ny, columns, columns, x, v, x, out, 0.0, False, False, touched, inv_mass, gravity,
+                 linear_damping, rest, stiffness, damping, totals, buffers, aero, triangle_forces,
                  vertex_triangle_start, vertex_triangles, chunks)
 
 
@@ -783,47 +835,45 @@ springs_frame = numba.njit(error_model="numpy")(_springs_frame)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, inv_mass, gravity, linear_damping,
-                             pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach,
-                             triangles, vertex_triangle_start, vertex_triangles, wind, air,
-                             gust_ratios, gust_weights, gust_phases, totals, triangle_forces,
-                             self_collision, neighbours, counts, thickness, self_friction,
+def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, nx, ny, inv_mass, gravity,
+                             linear_damping, rest, stiffness, damping, triangles, vertex_triangle_start,
+                             vertex_triangles, wind, air, gust_ratios, gust_weights, gust_phases, states, totals,
+                             buffers, triangle_forces, self_collision, neighbours, counts, thickness, self_friction,
                              margin, friction, ground, ground_height, spheres, capsules, boxes,
-                             spare_positions, spare_velocities, corrections, touched):
+                             previous, corrections, touched):
     """``substeps`` symplectic Euler steps of the spring cloth, one parallel loop per step.
 
     The same arithmetic, in the same order, as :func:`springs_frame` with the
     ``symplectic_euler`` kernel of :mod:`physim.integrators` and :func:`spring_accelerations`, so
     the state (``x``, ``v``, ``work[0]`` = the last accelerations, ``count``) comes out bit for
-    bit the same (tested).  But per step one loop computes and gathers the forces and steps
-    velocities and positions at once (the integrator interface needs three loops: forces into
-    ``work[0]``, the step reading them back, the substep's start positions copied for the
-    contacts).  The step writes into the spare (N, 3) arrays and the two pairs swap roles each
-    step; the start positions the contacts need are then simply the other pair.  The contact
-    passes (and, with wind, the triangle forces) run only when there is something to compute.
+    bit the same (tested).  But per step one loop computes the forces and steps every particle
+    (the integrator interface needs a copy into columns, the forces into ``work[0]``, the step
+    reading them back and the start positions copied for the contacts).  The state lives in the
+    two (6, N) ``states``, which swap roles every step (a part still reads the old state of its
+    neighbour rows); only the contacts, which correct ``x`` and ``v``, need a copy back into
+    columns.  The contact passes (and, with wind, the triangle forces) run only when there is
+    something to compute.
     """
     h = c[0]
     aero = air[0] > 0.0
     contacts = self_collision or ground or spheres.shape[0] + capsules.shape[0] + boxes.shape[0] > 0
     acceleration = work[0]
-    x_now, v_now, x_next, v_next = x, v, spare_positions, spare_velocities
+    now, later = states[0], states[1]
+    _to_columns(x, v, now)
     for step in range(substeps):
         if aero:
             wx, wy, wz = gusty_wind(wind, t0 + step * h, air, gust_ratios, gust_weights, gust_phases)
-            triangle_wind_forces(x_now, v_now, triangles, wx, wy, wz, air, triangle_forces, chunks)
-        _spring_pass(x_now, v_now, acceleration, h, True, x_next, v_next, touched, inv_mass, gravity,
-                     linear_damping, pairs, ends, kinds, rest_lengths, stiffness, damping, first_start, reach,
-                     totals, aero, triangle_forces, vertex_triangle_start, vertex_triangles, chunks)
+            triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
+        _spring_pass(nx, ny, now, later, x, v, previous, acceleration, h, True, contacts, touched, inv_mass,
+                     gravity, linear_damping, rest, stiffness, damping, totals, buffers, aero, triangle_forces,
+                     vertex_triangle_start, vertex_triangles, chunks)
         count[0] += 1
         if contacts:
-            _substep_contacts(x_next, v_next, x_now, inv_mass, h, count, self_collision, neighbours, counts,
-                              thickness, self_friction, margin, friction, ground, ground_height, spheres, capsules,
-                              boxes, corrections, touched, chunks)
-        x_now, v_now, x_next, v_next = x_next, v_next, x_now, v_now
-    if substeps % 2 == 1:  # the state ended in the spare arrays
-        x[:] = x_now
-        v[:] = v_now
-
+            _substep_contacts(x, v, previous, inv_mass, h, count, self_collision, neighbours, counts, thickness,
+                              self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes,
+                              corrections, touched, chunks)
+            _to_columns(x, v, later)
+        now, later = later, now
 
 
 # ----------------------------------------------------------------------------------------------
@@ -906,13 +956,9 @@ class ClothModel:
         (:func:`physim.constraints.tethers`; -1 without a pin).
     stiffness, damping : ndarray (3,)
         Spring constants (N/m) and dashpots (N s/m) of the springs model, per kind.
-    ends : ndarray (M,) int32
-        Second particle of each spring (springs model; empty otherwise).
-    first_start : ndarray (N+1,) int64
-        Springs ``first_start[i]:first_start[i+1]`` start at particle i (springs model only, the
-        springs then sorted by their first particle, the lower index; :func:`physim.constraints.incidence`).
-    reach : int
-        Largest index difference of a spring's two particles (springs model; 0 otherwise).
+    family_rest : ndarray (6, N)
+        Rest length (m) of each :data:`SPRING_FAMILIES` spring from each particle (springs model:
+        the force pass runs over these; 0 where there is no spring or for xpbd).
     triangles : ndarray (T, 3) int64
     vertex_triangle_start, vertex_triangles : arrays
         Triangles of each vertex, compressed rows.
@@ -940,9 +986,11 @@ class ClothModel:
         Run the kernels' loops in parallel (N >= ``PARALLEL_THRESHOLD``).
     neighbour_lists : NeighbourLists
         Self-collision neighbours (searched every step, or every NEIGHBOUR_REFRESH xpbd substeps).
-    previous, triangle_forces, corrections, force_totals, spare_velocities, normals, touched
-        Scratch buffers (``previous`` and ``spare_velocities`` are also the springs model's second
-        state, see :func:`symplectic_springs_frame`).
+    previous, triangle_forces, corrections, normals, touched
+        Scratch buffers.
+    spring_states, force_totals, row_buffers : ndarrays (2, 6, N), (3, N), (threads, 3, nx)
+        The springs model's scratch: the state as columns, the force per particle and each
+        parallel part's row of spring forces (see :func:`_springs_rows`).
     """
 
     nx: int
@@ -959,9 +1007,7 @@ class ClothModel:
     anchor_lengths: np.ndarray
     stiffness: np.ndarray
     damping: np.ndarray
-    ends: np.ndarray
-    first_start: np.ndarray
-    reach: int
+    family_rest: np.ndarray
     triangles: np.ndarray
     vertex_triangle_start: np.ndarray
     vertex_triangles: np.ndarray
@@ -988,8 +1034,9 @@ class ClothModel:
     previous: np.ndarray
     triangle_forces: np.ndarray
     corrections: np.ndarray
+    spring_states: np.ndarray
     force_totals: np.ndarray
-    spare_velocities: np.ndarray
+    row_buffers: np.ndarray
     normals: np.ndarray
     neighbour_lists: NeighbourLists
     touched: np.ndarray
@@ -1049,17 +1096,7 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
     pairs, kinds, triangles = grid_topology(nx, ny)
     rest = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
     built = constraints.build(pairs, rest, np.asarray(p["compliance"])[kinds], n)
-    first_start, reach = np.zeros(n + 1, dtype=np.int64), 0
-    if p["model"] == "springs":
-        # forces need no colours: springs sorted by their particles (lower index first), so the
-        # per-particle pass walks memory nearly in order (1.5x faster at 128 x 128 than colour order)
-        ordered = np.sort(built.pairs, axis=1)
-        order = np.lexsort((ordered[:, 1], ordered[:, 0]))
-        built = constraints.DistanceConstraints(ordered[order], built.rest_lengths[order],
-                                                built.compliance[order], np.array([0, order.shape[0]]),
-                                                built.order[order])
-        first_start = constraints.incidence(built.pairs, n)
-        reach = int(np.max(built.pairs[:, 1] - built.pairs[:, 0]))
+    springs = p["model"] == "springs"
     kinds = kinds[built.order].astype(np.int8)
     triangle_start, vertex_triangles = _vertex_triangles(triangles, n)
     anchors, anchor_lengths = constraints.tethers(positions, inv_mass)
@@ -1085,9 +1122,7 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         pairs=built.pairs, rest_lengths=built.rest_lengths, compliance=built.compliance,
         colour_starts=built.colour_starts, kinds=kinds, anchors=anchors, anchor_lengths=anchor_lengths,
         stiffness=np.asarray(p["stiffness"], dtype=np.float64), damping=np.asarray(p["damping"], dtype=np.float64),
-        ends=np.ascontiguousarray(built.pairs[:, 1], dtype=np.int32) if p["model"] == "springs" else
-        np.zeros(0, dtype=np.int32),
-        first_start=first_start, reach=reach,
+        family_rest=family_rest_lengths(positions, nx, ny) if springs else np.zeros((0, n)),
         triangles=triangles, vertex_triangle_start=triangle_start, vertex_triangles=vertex_triangles,
         gravity=np.asarray(p["gravity"], dtype=np.float64),
         air=np.array([p["air_density"], p["drag_coefficient"], p["lift_coefficient"], p["gust_strength"],
@@ -1102,7 +1137,9 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         model=model_name, integrator=integrator.name, substeps=p["substeps"],
         linear_damping=p["linear_damping"], parallel=n >= PARALLEL_THRESHOLD,
         previous=np.zeros((n, 3)), triangle_forces=np.zeros((triangles.shape[0], 3)),
-        corrections=np.zeros((n, 3)), force_totals=np.zeros((n, 3)), spare_velocities=np.zeros((n, 3)),
+        corrections=np.zeros((n, 3)),
+        spring_states=np.zeros((2, 6, n) if springs else (2, 6, 0)), force_totals=np.zeros((3, n)),
+        row_buffers=np.zeros((numba.config.NUMBA_NUM_THREADS, 3, nx)),
         normals=np.zeros((n, 3)),
         neighbour_lists=NeighbourLists(n, p["thickness"]),
         touched=np.zeros(n, dtype=np.uint8),
@@ -1154,20 +1191,26 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
     if model.integrator == "symplectic_euler":
         symplectic_springs_frame(state.positions, state.velocities, state.clock[0],
                                  integrators.coefficients(h, state.positions.dtype), model.substeps, state.work,
-                                 state.count, chunks, model.inv_mass, model.gravity, model.linear_damping,
-                                 model.pairs, model.ends, model.kinds, model.rest_lengths, model.stiffness,
-                                 model.damping,
-                                 model.first_start, model.reach,
+                                 state.count, chunks, model.nx, model.ny, model.inv_mass, model.gravity,
+                                 model.linear_damping, model.family_rest, model.stiffness, model.damping,
                                  model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
                                  model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
-                                 model.force_totals, model.triangle_forces,
+                                 model.spring_states, model.force_totals, model.row_buffers, model.triangle_forces,
                                  model.self_collision, lists.neighbours, lists.counts, model.thickness,
                                  model.self_friction, model.margin, model.friction, model.ground,
                                  model.ground_height, model.spheres, model.capsules, model.boxes, model.previous,
-                                 model.spare_velocities, model.corrections, model.touched)
+                                 model.corrections, model.touched)
     else:
         generic_springs_frame(model, state, h, chunks)
     state.clock[0] += dt
+
+
+def spring_arguments(model: ClothModel, state: ClothState, chunks: int) -> tuple:
+    """The ``args`` of :func:`spring_accelerations` for this cloth (the springs model)."""
+    return (model.nx, model.ny, model.family_rest, model.stiffness, model.damping, model.inv_mass, model.gravity,
+            model.linear_damping, model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
+            model.air, model.gust_ratios, model.gust_weights, model.gust_phases, model.spring_states[0],
+            model.force_totals, model.row_buffers, model.triangle_forces, model.touched, chunks)
 
 
 def generic_springs_frame(model: ClothModel, state: ClothState, h: float, chunks: int) -> None:
@@ -1178,13 +1221,8 @@ def generic_springs_frame(model: ClothModel, state: ClothState, h: float, chunks
     Does not advance the gust clock.
     """
     integrator = integrators.METHODS[model.integrator]
-    args = (model.pairs, model.ends, model.kinds, model.rest_lengths, model.stiffness, model.damping,
-            model.first_start, model.reach,
-            model.inv_mass, model.gravity, model.linear_damping, model.triangles, model.vertex_triangle_start,
-            model.vertex_triangles, state.wind, model.air, model.gust_ratios, model.gust_weights,
-            model.gust_phases, model.force_totals, model.triangle_forces, model.touched, chunks)
-    springs_frame(integrator.kernel(model.n_particles), spring_accelerations, args, state.positions,
-                  state.velocities, state.clock[0], integrators.coefficients(h, state.positions.dtype),
+    springs_frame(integrator.kernel(model.n_particles), spring_accelerations, spring_arguments(model, state, chunks),
+                  state.positions, state.velocities, state.clock[0], integrators.coefficients(h, state.positions.dtype),
                   model.substeps, state.work, state.count, chunks, model.inv_mass,
                   model.self_collision, model.neighbour_lists.neighbours, model.neighbour_lists.counts, model.thickness,
                   model.self_friction, model.margin, model.friction, model.ground, model.ground_height,
