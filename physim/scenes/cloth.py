@@ -705,8 +705,8 @@ def _family_row(columns, totals, buffer, family, row, nx, ny, rest, stiffness, d
 
 @numba.njit(cache=True, error_model="numpy")
 def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate,
-                  contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffer,
-                  aero, triangle_forces, vertex_triangle_start, vertex_triangles):
+                  write_rows, contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping,
+                  totals, buffer, aero, triangle_forces, vertex_triangle_start, vertex_triangles):
     """Accelerations ``acceleration`` (N, 3) of the particles in rows ``row_start:row_end``; with
     ``integrate`` also their symplectic Euler step of ``h`` s.
 
@@ -716,8 +716,9 @@ def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previ
     FAMILY_ROWS rows before are computed here again, so no two parallel parts write one place.
     Every total adds the triangles' wind shares, then the springs in one fixed order, whatever the
     parts, so the result does not depend on the thread count.  The step reads ``columns`` (another
-    part reads them too) and writes the new state into ``x``, ``v`` (N, 3) and ``next_columns``;
-    with ``contacts`` it keeps the old positions in ``previous`` and clears ``touched``.  It is the
+    part reads them too) and writes the new state into ``next_columns``, and with ``write_rows``
+    also into ``x``, ``v`` (N, 3); ``acceleration`` is written only with ``write_rows``.  With
+    ``contacts`` it keeps the old positions in ``previous`` and clears ``touched``.  It is the
     arithmetic of ``physim.integrators``' symplectic Euler kernel, component by component.
     """
     for i in range(row_start * nx, row_end * nx):
@@ -750,44 +751,51 @@ def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previ
                 a2 = gravity[2] + w * totals[2, i] - linear_damping * u2
             else:
                 a0, a1, a2 = 0.0, 0.0, 0.0
-            acceleration[i, 0] = a0
-            acceleration[i, 1] = a1
-            acceleration[i, 2] = a2
+            if write_rows:
+                acceleration[i, 0] = a0
+                acceleration[i, 1] = a1
+                acceleration[i, 2] = a2
             if integrate:
                 if contacts:
                     previous[i, 0] = columns[0, i]
                     previous[i, 1] = columns[1, i]
                     previous[i, 2] = columns[2, i]
                     touched[i] = 0
-                velocity = u0 + h * a0
-                position = columns[0, i] + h * velocity
-                v[i, 0] = next_columns[3, i] = velocity
-                x[i, 0] = next_columns[0, i] = position
-                velocity = u1 + h * a1
-                position = columns[1, i] + h * velocity
-                v[i, 1] = next_columns[4, i] = velocity
-                x[i, 1] = next_columns[1, i] = position
-                velocity = u2 + h * a2
-                position = columns[2, i] + h * velocity
-                v[i, 2] = next_columns[5, i] = velocity
-                x[i, 2] = next_columns[2, i] = position
+                u0 += h * a0
+                u1 += h * a1
+                u2 += h * a2
+                p0, p1, p2 = columns[0, i] + h * u0, columns[1, i] + h * u1, columns[2, i] + h * u2
+                next_columns[0, i] = p0
+                next_columns[1, i] = p1
+                next_columns[2, i] = p2
+                next_columns[3, i] = u0
+                next_columns[4, i] = u1
+                next_columns[5, i] = u2
+                if write_rows:
+                    x[i, 0] = p0
+                    x[i, 1] = p1
+                    x[i, 2] = p2
+                    v[i, 0] = u0
+                    v[i, 1] = u1
+                    v[i, 2] = u2
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def _spring_pass(nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, contacts, touched,
-                 inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers, aero, triangle_forces,
-                 vertex_triangle_start, vertex_triangles, chunks):
+def _spring_pass(nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, write_rows, contacts,
+                 touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers, aero,
+                 triangle_forces, vertex_triangle_start, vertex_triangles, chunks):
     """:func:`_springs_rows` over all rows, in ``chunks`` parallel parts of whole rows: one parallel loop."""
     if chunks > 1:
         for chunk in prange(chunks):
             row_start, row_end = _chunk(0, ny, chunk, chunks)
             _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previous, acceleration, h,
-                          integrate, contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping,
-                          totals, buffers[chunk], aero, triangle_forces, vertex_triangle_start, vertex_triangles)
+                          integrate, write_rows, contacts, touched, inv_mass, gravity, linear_damping, rest,
+                          stiffness, damping, totals, buffers[chunk], aero, triangle_forces, vertex_triangle_start,
+                          vertex_triangles)
     else:
-        _springs_rows(0, ny, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, contacts,
-                      touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers[0],
-                      aero, triangle_forces, vertex_triangle_start, vertex_triangles)
+        _springs_rows(0, ny, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, write_rows,
+                      contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals,
+                      buffers[0], aero, triangle_forces, vertex_triangle_start, vertex_triangles)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -804,7 +812,7 @@ def spring_accelerations(x, v, t, out, nx, ny, rest, stiffness, damping, inv_mas
         wx, wy, wz = gusty_wind(wind, t, air, gust_ratios, gust_weights, gust_phases)
         triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
     _to_columns(x, v, columns)
-    _spring_pass(nx, ny, columns, columns, x, v, x, out, 0.0, False, False, touched, inv_mass, gravity,
+    _spring_pass(nx, ny, columns, columns, x, v, x, out, 0.0, False, True, False, touched, inv_mass, gravity,
                  linear_damping, rest, stiffness, damping, totals, buffers, aero, triangle_forces,
                  vertex_triangle_start, vertex_triangles, chunks)
 
@@ -895,9 +903,11 @@ def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, nx, ny,
         if aero:
             wx, wy, wz = gusty_wind(wind, t0 + step * h, air, gust_ratios, gust_weights, gust_phases)
             triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
-        _spring_pass(nx, ny, now, later, x, v, previous, acceleration, h, True, contacts, touched, inv_mass,
-                     gravity, linear_damping, rest, stiffness, damping, totals, buffers, aero, triangle_forces,
-                     vertex_triangle_start, vertex_triangles, chunks)
+        # x, v and the accelerations as rows only when read: by the contacts, the wind or the caller
+        write_rows = contacts or aero or step == substeps - 1
+        _spring_pass(nx, ny, now, later, x, v, previous, acceleration, h, True, write_rows, contacts, touched,
+                     inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers, aero,
+                     triangle_forces, vertex_triangle_start, vertex_triangles, chunks)
         count[0] += 1
         if contacts:
             _substep_contacts(x, v, previous, inv_mass, h, count, self_collision, neighbours, counts, thickness,
