@@ -36,9 +36,6 @@ remove.  :func:`solve_chains` instead solves all links of a chain together: thei
 satisfy the linearised XPBD system ``(J W J^T + alpha~ I) dlambda = -C``, tridiagonal for a
 chain, by the Thomas algorithm in O(links) (Deul et al. 2018 do the same for rods).  Disjoint
 chains form a batch that runs in parallel; the cloth's rows are one batch, its columns another.
-
-Forces along the same topology (the "springs" model of the cloth scene) run in particle order
-instead, over the constraints each particle starts (:func:`incidence`).
 """
 
 from __future__ import annotations
@@ -245,22 +242,6 @@ def solve(x, inv_mass, pairs, rest_lengths, compliance, colour_starts, inverse_h
     shares = np.empty((pairs.shape[0], 2))
     weights(inv_mass, pairs, compliance, inverse_h2, shares)
     project(x, pairs, rest_lengths, shares, colour_starts, chunks)
-
-
-def incidence(pairs: np.ndarray, n_particles: int) -> np.ndarray:
-    """Where each particle's constraints start, for constraints sorted by their first particle.
-
-    Returns
-    -------
-    first_start : ndarray (N+1,) int64
-        Constraints ``first_start[i]:first_start[i+1]`` have ``pairs[k, 0] == i``.
-    """
-    pairs = np.ascontiguousarray(pairs, dtype=np.int64)
-    if np.any(np.diff(pairs[:, 0]) < 0):
-        raise ConfigError("incidence needs pairs sorted by their first particle")
-    first_start = np.zeros(n_particles + 1, dtype=np.int64)
-    np.cumsum(np.bincount(pairs[:, 0], minlength=n_particles), out=first_start[1:])
-    return first_start
 
 
 @numba.njit(cache=True, error_model="numpy")
