@@ -97,7 +97,7 @@ def catenary_error(frames: int, **kwargs) -> tuple[float, float] | None:
 
 
 def accuracy_chart(quick: bool) -> Path:
-    substeps = (10, 20, 40) if quick else (5, 10, 20, 40, 80, 160)
+    substeps = (5, 10, 20) if quick else (2, 3, 5, 8, 10, 20, 40, 80, 160)
     flag_frames, rope_frames = (180, 240) if quick else (300, 480)
     curves = {"xpbd": {}}
     curves.update({f"springs {m}": {"model": "springs", "integrator": m} for m in ("symplectic_euler", "rk4")})
@@ -141,7 +141,7 @@ def accuracy_chart(quick: bool) -> Path:
     for axis in (left, right):
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=8)
-    figure.suptitle("Cloth accuracy against cost (points: 5 .. 160 substeps per frame)")
+    figure.suptitle("Cloth accuracy against cost (points: 2 .. 160 substeps per frame)")
     figure.tight_layout()
     path = IMAGES / "cloth_accuracy.png"
     figure.savefig(path, dpi=110)
