@@ -369,13 +369,17 @@ def test_same_bits_with_one_and_two_threads_self_collision_on():
     assert digests[0] == digests[1] and len(digests[0]) == 64
 
 
-@pytest.mark.parametrize("substeps", [16, 15])  # odd: the state ends in the spare arrays and is copied back
-def test_fused_symplectic_springs_frame_gives_the_bits_of_the_generic_integrator_path(substeps):
+# with contacts and wind the state is written as rows every substep, without them only at the end
+@pytest.mark.parametrize("substeps, contacts", [(16, True), (15, False)])
+def test_fused_symplectic_springs_frame_gives_the_bits_of_the_generic_integrator_path(substeps, contacts):
     from physim.scenes.cloth import PARALLEL_THRESHOLD, generic_springs_frame
 
     kwargs = dict(nx=64, ny=64, spacing=0.05, areal_density=40.0, model="springs", integrator="symplectic_euler",
-                  substeps=substeps, layout="sheet", pinned="corners", sheet_height=0.4, wind=[3.0, -2.0, 1.0],
-                  colliders=[{"type": "sphere", "center": [0.3, 0.1, 0.0], "radius": 0.2}])
+                  substeps=substeps, layout="sheet", pinned="corners", sheet_height=0.4)
+    if contacts:
+        kwargs.update(wind=[3.0, -2.0, 1.0], colliders=[{"type": "sphere", "center": [0.3, 0.1, 0.0], "radius": 0.2}])
+    else:
+        kwargs.update(ground=False, air_density=0.0, self_collision=False)
     fused, generic = Cloth(**kwargs), Cloth(**kwargs)
     assert fused.model.n_particles >= PARALLEL_THRESHOLD
     threads = numba.get_num_threads()
@@ -384,12 +388,16 @@ def test_fused_symplectic_springs_frame_gives_the_bits_of_the_generic_integrator
             numba.set_num_threads(1)
             fused.step(FRAME)  # one thread, fused kernel
             numba.set_num_threads(threads)
-            generic_springs_frame(generic.model, generic.state, FRAME / substeps, threads)  # all threads, generic kernels
+            generic_springs_frame(generic.model, generic.state, FRAME / substeps, threads)  # all threads, generic
             generic.state.clock[0] += FRAME
     finally:
         numba.set_num_threads(threads)
-    assert fused.state.count[0] == 0  # the contacts ran: wind, sphere and ground all touched the sheet
-    assert fused.positions[:, 1].min() < 0.3
+    if contacts:
+        assert fused.state.count[0] == 0  # the contacts ran: wind, sphere and ground all touched the sheet
+        assert fused.positions[:, 1].min() < 0.3
+    else:
+        assert fused.state.count[0] == 12 * substeps  # nothing restarted the integrator
+        assert fused.positions[:, 1].min() < 0.4 - 0.1  # the sheet fell and sagged
     for name, array in vars(fused.state).items():
         np.testing.assert_array_equal(array, getattr(generic.state, name), err_msg=name)
 
