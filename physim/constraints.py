@@ -185,6 +185,17 @@ def weights(inv_mass, pairs, compliance, inverse_h2, out):
         out[k, 1] = wj * inverse
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _move_apart(x, i, j, si, sj, dx, dy, dz):
+    """x_i += si d, x_j -= sj d: the two particles' corrections along d."""
+    x[i, 0] += si * dx
+    x[i, 1] += si * dy
+    x[i, 2] += si * dz
+    x[j, 0] -= sj * dx
+    x[j, 1] -= sj * dy
+    x[j, 2] -= sj * dz
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _project_range(start, end, x, pairs, rest_lengths, shares):
     for k in range(start, end):
@@ -196,14 +207,7 @@ def _project_range(start, end, x, pairs, rest_lengths, shares):
         length = math.sqrt(dx * dx + dy * dy + dz * dz)
         # dlambda w / |d| = (L / |d| - 1) w / (w_i + w_j + alpha~): the corrections along d = x_i - x_j
         scale = rest_lengths[k] / length - 1.0 if length > 0.0 else 0.0
-        si = scale * shares[k, 0]
-        sj = scale * shares[k, 1]
-        x[i, 0] += si * dx
-        x[i, 1] += si * dy
-        x[i, 2] += si * dz
-        x[j, 0] -= sj * dx
-        x[j, 1] -= sj * dy
-        x[j, 2] -= sj * dz
+        _move_apart(x, i, j, scale * shares[k, 0], scale * shares[k, 1], dx, dy, dz)
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
@@ -427,15 +431,8 @@ def _solve_chain(first, last, x, inv_mass, particles, rest_lengths, compliance, 
         multiplier = scratch[e, 4] - next_factor * multiplier  # dlambda_e = d'_e - c'_e dlambda_(e+1)
         next_factor = scratch[e, 3]
         i, j = particles[e], particles[e + 1]
-        si = inv_mass[i] * multiplier
-        sj = inv_mass[j] * multiplier
-        nx, ny, nz = scratch[e, 0], scratch[e, 1], scratch[e, 2]
-        x[i, 0] += si * nx
-        x[i, 1] += si * ny
-        x[i, 2] += si * nz
-        x[j, 0] -= sj * nx
-        x[j, 1] -= sj * ny
-        x[j, 2] -= sj * nz
+        _move_apart(x, i, j, inv_mass[i] * multiplier, inv_mass[j] * multiplier, scratch[e, 0], scratch[e, 1],
+                    scratch[e, 2])
 
 
 @numba.njit(cache=True, error_model="numpy")
