@@ -92,6 +92,13 @@ DEFAULT_SUBSTEPS = {"pbd": 8, "dem": 50}
 RELAXATION = 1.5
 #: Verlet-list skin as a fraction of the radius: pairs closer than (2 + SKIN) r are candidates.
 SKIN = 0.5
+#: A refresh with more than one mover in FULL_SCAN_MOVERS awake particles scans every awake row
+#: (in parallel, the same rows) instead of the movers' and their neighbours' (serially): a
+#: mover costs a few row scans, a full scan one per particle.
+FULL_SCAN_MOVERS = 16
+#: A refresh also renews the particles past this fraction of skin/2: in a slowly moving pile
+#: they would need their own refresh a substep later.
+REFRESH_FRACTION = 0.5
 #: Gap (fraction of the radius) between a new particle and the emitter / its lattice neighbours.
 GAP = 0.1
 #: A step whose kinetic + gravitational energy exceeds this multiple of the energy the
@@ -481,16 +488,16 @@ def _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch, c
 
 
 @numba.njit(cache=True)
-def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, neighbours, counts, listed, epoch):
-    """First half of a refresh: every awake particle that may move past skin/2 this substep
-    (``_needs_rebuild``'s test) becomes a mover: its rebuild position becomes its position,
+def _mark_movers(x, v, reference, awake, count, h, threshold, movers, touched, neighbours, counts, listed, epoch):
+    """First half of a refresh: every awake particle that may move past ``threshold`` (m) from
+    its rebuild position this substep (``_needs_rebuild``'s test) becomes a mover: its rebuild position becomes its position,
     ``touched`` marks it 2 and the rows its old (valid) row lists 1.  Returns the movers."""
     moved = 0
     for k in range(count):
         i = awake[k]
         dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
         speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
-        if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed <= half_skin:
+        if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed <= threshold:
             continue
         movers[moved] = i
         moved += 1
@@ -513,13 +520,19 @@ def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: W
     n = int(state.active[0])
     count = int(w.awake_count[0])
     x, v, reference = state.positions, state.velocities, state.reference_positions
-    moved = _mark_movers(x, v, reference, w.awake, count, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
-                         w.neighbour_counts, w.listed, w.epoch[0])
+    moved = _mark_movers(x, v, reference, w.awake, count, h, REFRESH_FRACTION * 0.5 * model.skin, w.movers,
+                         w.touched, w.neighbours, w.neighbour_counts, w.listed, w.epoch[0])
     grid = w.grid.build(reference)
     w.epoch[0] += 1
-    most = _refresh_rows(reference, n, state.asleep, w.movers, moved, w.touched, w.listed, w.epoch[0],
-                         (2.0 * model.radius + model.skin) ** 2, *grid.arrays, grid.sorted_positions, w.neighbours,
-                         w.neighbour_counts)
+    cutoff2 = (2.0 * model.radius + model.skin) ** 2
+    if moved * FULL_SCAN_MOVERS > count:  # a collapsing pile: the parallel scan of every row is cheaper
+        w.touched[:n] = 0
+        _scan_neighbours(n, cutoff2, *grid.arrays, grid.sorted_positions, w.neighbours, w.neighbour_counts,
+                         state.asleep, w.listed, w.epoch[0])
+        most = int(w.neighbour_counts[:n].max())
+    else:
+        most = _refresh_rows(reference, n, state.asleep, w.movers, moved, w.touched, w.listed, w.epoch[0], cutoff2,
+                             *grid.arrays, grid.sorted_positions, w.neighbours, w.neighbour_counts)
     if most > w.neighbours.shape[1]:
         _rebuild_neighbours(model, state, workspace)  # rare growth: rescan every awake row, wider
     state.neighbours_valid[0] = 1
@@ -974,11 +987,12 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
                   listed, epoch, fits, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
                   gravity, radius, restitution, friction, static_friction, box_min, box_max, capsules,
                   emitter_center, emitter_radius, h, iterations, first, substeps, half_skin, fresh_list,
-                  sleep_speed2):
+                  sleep_speed2, sleepers):
     """Run substeps ``first..substeps-1`` over the awake particles; return the first one that
     needs a new neighbour list (``fits[0]`` = 0 when it needs wider rows).
 
-    Each substep first wakes the sleeping particles a moving one may touch (``_wake``).  The
+    Each substep first wakes the sleeping particles a moving one may touch (``_wake``; not
+    needed while none sleeps).  The
     Jacobi passes alternate between ``x`` and ``x_next`` (the velocity pass writes ``v_next``,
     which the next prediction reads); the results always end in ``x`` and ``v``.
     """
@@ -987,9 +1001,9 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
     pending = False  # the latest velocities are in v_next
     for s in range(first, substeps):
         velocity = v_next if pending else v
-        if not _wake(x, velocity, awake, awake_count, asleep, slow_seconds, neighbours, neighbour_counts, listed,
-                     epoch, reference, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
-                     radius, h, sleep_speed2):
+        if sleepers and not _wake(x, velocity, awake, awake_count, asleep, slow_seconds, neighbours,
+                                  neighbour_counts, listed, epoch, reference, cutoff2, origin, inv_cell, dims,
+                                  cell_start, sorted_ids, sorted_positions, radius, h, sleep_speed2):
             fits[0] = 0
         count = awake_count[0]
         if fits[0] == 0 or (not (fresh_list and s == first)
@@ -1398,7 +1412,7 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
                              w.listed, w.epoch[0], w.fits, (2.0 * model.radius + model.skin) ** 2, *grid.arrays,
                              grid.sorted_positions, model.gravity, model.radius, model.restitution, model.friction,
                              model.static_friction, *w.obstacles, h, model.iterations, first, model.substeps,
-                             half_skin, fresh, (SLEEP_SPEED * model.radius) ** 2)
+                             half_skin, fresh, (SLEEP_SPEED * model.radius) ** 2, int(w.awake_count[0]) < n)
     method = METHODS[model.integrator]
     args = (w.neighbours, w.neighbour_counts, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
             model.pair_damping, model.wall_damping, model.pair_tangential, model.wall_tangential,
