@@ -96,9 +96,6 @@ SKIN = 0.5
 #: (in parallel, the same rows) instead of the movers' and their neighbours' (serially): a
 #: mover costs a few row scans, a full scan one per particle.
 FULL_SCAN_MOVERS = 16
-#: A refresh also renews the particles past this fraction of skin/2: in a slowly moving pile
-#: they would need their own refresh a substep later.
-REFRESH_FRACTION = 0.5
 #: Gap (fraction of the radius) between a new particle and the emitter / its lattice neighbours.
 GAP = 0.1
 #: A step whose kinetic + gravitational energy exceeds this multiple of the energy the
@@ -488,16 +485,16 @@ def _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch, c
 
 
 @numba.njit(cache=True)
-def _mark_movers(x, v, reference, awake, count, h, threshold, movers, touched, neighbours, counts, listed, epoch):
-    """First half of a refresh: every awake particle that may move past ``threshold`` (m) from
-    its rebuild position this substep (``_needs_rebuild``'s test) becomes a mover: its rebuild position becomes its position,
+def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, neighbours, counts, listed, epoch):
+    """First half of a refresh: every awake particle that may move past skin/2 this substep
+    (``_needs_rebuild``'s test) becomes a mover: its rebuild position becomes its position,
     ``touched`` marks it 2 and the rows its old (valid) row lists 1.  Returns the movers."""
     moved = 0
     for k in range(count):
         i = awake[k]
         dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
         speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
-        if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed <= threshold:
+        if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed <= half_skin:
             continue
         movers[moved] = i
         moved += 1
@@ -520,8 +517,8 @@ def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: W
     n = int(state.active[0])
     count = int(w.awake_count[0])
     x, v, reference = state.positions, state.velocities, state.reference_positions
-    moved = _mark_movers(x, v, reference, w.awake, count, h, REFRESH_FRACTION * 0.5 * model.skin, w.movers,
-                         w.touched, w.neighbours, w.neighbour_counts, w.listed, w.epoch[0])
+    moved = _mark_movers(x, v, reference, w.awake, count, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
+                         w.neighbour_counts, w.listed, w.epoch[0])
     grid = w.grid.build(reference)
     w.epoch[0] += 1
     cutoff2 = (2.0 * model.radius + model.skin) ** 2
