@@ -532,6 +532,16 @@ def gather_wind(triangle_forces, vertex_triangle_start, vertex_triangles, out, c
         _gather_wind_range(0, n, triangle_forces, vertex_triangle_start, vertex_triangles, out)
 
 
+@numba.njit(cache=True, error_model="numpy")
+def wind_forces(x, v, t, wind, air, gust_ratios, gust_weights, gust_phases, triangles, vertex_triangle_start,
+                vertex_triangles, triangle_forces, vertex_forces, chunks):
+    """The aerodynamic force ``vertex_forces`` (N, 3) in N on every vertex at time ``t`` (s):
+    :func:`gusty_wind`, :func:`triangle_wind_forces` into ``triangle_forces`` (T, 3), :func:`gather_wind`."""
+    wx, wy, wz = gusty_wind(wind, t, air, gust_ratios, gust_weights, gust_phases)
+    triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
+    gather_wind(triangle_forces, vertex_triangle_start, vertex_triangles, vertex_forces, chunks)
+
+
 # ----------------------------------------------------------------------------------------------
 # XPBD frame
 # ----------------------------------------------------------------------------------------------
@@ -617,9 +627,8 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, chunks,
     aero = air[0] > 0.0
     for step in range(substeps):
         if aero and step % WIND_REFRESH == 0:
-            wx, wy, wz = gusty_wind(wind, clock[0] + step * h, air, gust_ratios, gust_weights, gust_phases)
-            triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
-            gather_wind(triangle_forces, vertex_triangle_start, vertex_triangles, vertex_forces, chunks)
+            wind_forces(x, v, clock[0] + step * h, wind, air, gust_ratios, gust_weights, gust_phases, triangles,
+                        vertex_triangle_start, vertex_triangles, triangle_forces, vertex_forces, chunks)
         _predict(x, v, previous, vertex_forces, inv_mass, gravity, h, decay, speed_limit, touched, chunks)
         constraints.project(x, pairs, rest_lengths, shares, colour_starts, chunks)
         constraints.solve_chains(x, inv_mass, chain_particles, chain_starts, chain_rest_lengths, chain_compliance,
@@ -709,7 +718,7 @@ def _family_row(columns, totals, buffer, family, row, nx, ny, rest, stiffness, d
 @numba.njit(cache=True, error_model="numpy")
 def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate,
                   write_rows, contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping,
-                  totals, buffer, aero, triangle_forces, vertex_triangle_start, vertex_triangles):
+                  totals, buffer, vertex_forces):
     """Accelerations ``acceleration`` (N, 3) of the particles in rows ``row_start:row_end``; with
     ``integrate`` also their symplectic Euler step of ``h`` s.
 
@@ -717,24 +726,18 @@ def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previ
     own row is done (the springs ending at it start at most FAMILY_ROWS rows before), and it is
     stepped right away.  Only these rows' totals are written; the springs reaching in from the
     FAMILY_ROWS rows before are computed here again, so no two parallel parts write one place.
-    Every total adds the triangles' wind shares, then the springs in one fixed order, whatever the
-    parts, so the result does not depend on the thread count.  The step reads ``columns`` (another
-    part reads them too) and writes the new state into ``next_columns``, and with ``write_rows``
+    Every total starts from the wind force ``vertex_forces`` (N, 3) (:func:`gather_wind`; zero
+    without air), then adds the springs in one fixed order, whatever the parts, so the result
+    does not depend on the thread count.  The step reads ``columns`` (another part reads them
+    too) and writes the new state into ``next_columns``, and with ``write_rows``
     also into ``x``, ``v`` (N, 3); ``acceleration`` is written only with ``write_rows``.  With
     ``contacts`` it keeps the old positions in ``previous`` and clears ``touched``.  It is the
     arithmetic of ``physim.integrators``' symplectic Euler kernel, component by component.
     """
     for i in range(row_start * nx, row_end * nx):
-        fx, fy, fz = 0.0, 0.0, 0.0
-        if aero:
-            for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
-                t = vertex_triangles[e]
-                fx += triangle_forces[t, 0]
-                fy += triangle_forces[t, 1]
-                fz += triangle_forces[t, 2]
-        totals[0, i] = fx
-        totals[1, i] = fy
-        totals[2, i] = fz
+        totals[0, i] = vertex_forces[i, 0]
+        totals[1, i] = vertex_forces[i, 1]
+        totals[2, i] = vertex_forces[i, 2]
     for row in range(max(row_start - FAMILY_ROWS, 0), row_end):
         # one call per family, so each inlined copy has constant offsets (1.15x faster than a loop)
         _family_row(columns, totals, buffer, 0, row, nx, ny, rest, stiffness, damping, row_start, row_end)
@@ -785,39 +788,36 @@ def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previ
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def _spring_pass(nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, write_rows, contacts,
-                 touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers, aero,
-                 triangle_forces, vertex_triangle_start, vertex_triangles, chunks):
+                 touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers,
+                 vertex_forces, chunks):
     """:func:`_springs_rows` over all rows, in ``chunks`` parallel parts of whole rows: one parallel loop."""
     if chunks > 1:
         for chunk in prange(chunks):
             row_start, row_end = _chunk(0, ny, chunk, chunks)
             _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previous, acceleration, h,
                           integrate, write_rows, contacts, touched, inv_mass, gravity, linear_damping, rest,
-                          stiffness, damping, totals, buffers[chunk], aero, triangle_forces, vertex_triangle_start,
-                          vertex_triangles)
+                          stiffness, damping, totals, buffers[chunk], vertex_forces)
     else:
         _springs_rows(0, ny, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, write_rows,
                       contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals,
-                      buffers[0], aero, triangle_forces, vertex_triangle_start, vertex_triangles)
+                      buffers[0], vertex_forces)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def spring_accelerations(x, v, t, out, nx, ny, rest, stiffness, damping, inv_mass, gravity, linear_damping,
                          triangles, vertex_triangle_start, vertex_triangles, wind, air, gust_ratios, gust_weights,
-                         gust_phases, columns, totals, buffers, triangle_forces, touched, chunks):
+                         gust_phases, columns, totals, buffers, triangle_forces, vertex_forces, touched, chunks):
     """Accelerations ``out`` (N, 3) in m/s^2 of the spring cloth: springs, wind, gravity, linear drag.
 
     The ``accel(x, v, t, out, *args)`` of :mod:`physim.integrators`: :func:`_spring_pass` without
-    the step.
+    the step (``vertex_forces`` must be zero when the air density is).
     """
-    aero = air[0] > 0.0
-    if aero:
-        wx, wy, wz = gusty_wind(wind, t, air, gust_ratios, gust_weights, gust_phases)
-        triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
+    if air[0] > 0.0:
+        wind_forces(x, v, t, wind, air, gust_ratios, gust_weights, gust_phases, triangles, vertex_triangle_start,
+                    vertex_triangles, triangle_forces, vertex_forces, chunks)
     _to_columns(x, v, columns)
     _spring_pass(nx, ny, columns, columns, x, v, x, out, 0.0, False, True, False, touched, inv_mass, gravity,
-                 linear_damping, rest, stiffness, damping, totals, buffers, aero, triangle_forces,
-                 vertex_triangle_start, vertex_triangles, chunks)
+                 linear_damping, rest, stiffness, damping, totals, buffers, vertex_forces, chunks)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -880,8 +880,8 @@ springs_frame = numba.njit(error_model="numpy")(_springs_frame)
 def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, nx, ny, inv_mass, gravity,
                              linear_damping, rest, stiffness, damping, triangles, vertex_triangle_start,
                              vertex_triangles, wind, air, gust_ratios, gust_weights, gust_phases, states, totals,
-                             buffers, triangle_forces, self_collision, neighbours, counts, thickness, self_friction,
-                             margin, friction, ground, ground_height, spheres, capsules, boxes,
+                             buffers, triangle_forces, vertex_forces, self_collision, neighbours, counts, thickness,
+                             self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes,
                              previous, corrections, touched):
     """``substeps`` symplectic Euler steps of the spring cloth, one parallel loop per step.
 
@@ -904,13 +904,13 @@ def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, nx, ny,
     _to_columns(x, v, now)
     for step in range(substeps):
         if aero:
-            wx, wy, wz = gusty_wind(wind, t0 + step * h, air, gust_ratios, gust_weights, gust_phases)
-            triangle_wind_forces(x, v, triangles, wx, wy, wz, air, triangle_forces, chunks)
+            wind_forces(x, v, t0 + step * h, wind, air, gust_ratios, gust_weights, gust_phases, triangles,
+                        vertex_triangle_start, vertex_triangles, triangle_forces, vertex_forces, chunks)
         # x, v and the accelerations as rows only when read: by the contacts, the wind or the caller
         write_rows = contacts or aero or step == substeps - 1
         _spring_pass(nx, ny, now, later, x, v, previous, acceleration, h, True, write_rows, contacts, touched,
-                     inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers, aero,
-                     triangle_forces, vertex_triangle_start, vertex_triangles, chunks)
+                     inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers, vertex_forces,
+                     chunks)
         count[0] += 1
         if contacts:
             _substep_contacts(x, v, previous, inv_mass, h, count, self_collision, neighbours, counts, thickness,
@@ -1258,7 +1258,8 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
                        math.exp(-model.linear_damping * h), speed_limit, chunks,
                        model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.shares,
                        model.colour_starts, chains.particles, chains.starts, chains.rest_lengths,
-                       chains.compliance, chains.batch_starts, model.chain_scratch, model.anchors, model.anchor_lengths, model.triangles,
+                       chains.compliance, chains.batch_starts, model.chain_scratch, model.anchors,
+                       model.anchor_lengths, model.triangles,
                        model.vertex_triangle_start, model.vertex_triangles,
                        model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
                        model.self_collision, lists.neighbours, lists.counts, model.thickness,
@@ -1277,8 +1278,8 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
                                  model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
                                  model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
                                  model.spring_states, model.force_totals, model.row_buffers, model.triangle_forces,
-                                 model.self_collision, lists.neighbours, lists.counts, model.thickness,
-                                 model.self_friction, model.margin, model.friction, model.ground,
+                                 model.vertex_forces, model.self_collision, lists.neighbours, lists.counts,
+                                 model.thickness, model.self_friction, model.margin, model.friction, model.ground,
                                  model.ground_height, model.spheres, model.capsules, model.boxes, model.previous,
                                  model.corrections, model.touched)
     else:
@@ -1291,7 +1292,8 @@ def spring_arguments(model: ClothModel, state: ClothState, chunks: int) -> tuple
     return (model.nx, model.ny, model.family_rest, model.stiffness, model.damping, model.inv_mass, model.gravity,
             model.linear_damping, model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
             model.air, model.gust_ratios, model.gust_weights, model.gust_phases, model.spring_states[0],
-            model.force_totals, model.row_buffers, model.triangle_forces, model.touched, chunks)
+            model.force_totals, model.row_buffers, model.triangle_forces, model.vertex_forces, model.touched,
+            chunks)
 
 
 def generic_springs_frame(model: ClothModel, state: ClothState, h: float, chunks: int) -> None:
