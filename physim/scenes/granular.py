@@ -308,6 +308,9 @@ class Workspace:
         self.neighbour_counts = np.zeros(n, dtype=np.int64)
         self.resize(self.CAPACITY)
         self.obstacles = obstacle_args(model)
+        #: Squared list cutoff (2 r + skin)^2 (m^2) and squared wake speed (m^2/s^2), from the model.
+        self.cutoff2 = (2.0 * model.radius + model.skin) ** 2
+        self.wake_speed2 = (SLEEP_SPEED * model.radius) ** 2
         self.obstacle_lambda = np.zeros((n, N_OBSTACLES), dtype=np.float64)
         self.previous = np.zeros((n, 3), dtype=np.float64)
         self.pre_velocities = np.zeros((n, 3), dtype=np.float64)
@@ -435,15 +438,21 @@ def _scan_neighbours(n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids,
         listed[i] = epoch
 
 
+@numba.njit(cache=True, inline="always")
+def _skin_travel(i, x, v, reference, h):
+    """How far (m) particle i may be from its rebuild position by the end of a substep of ``h`` s:
+    its distance now plus its speed times h."""
+    dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
+    speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+    return math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed
+
+
 @numba.njit(cache=True)
 def _needs_rebuild(x, v, reference, awake, count, h, half_skin):
     """True if an awake particle may move more than ``half_skin`` from its rebuild position this
     substep (sleeping ones do not move)."""
     for k in range(count):
-        i = awake[k]
-        dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
-        speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
-        if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed > half_skin:
+        if _skin_travel(awake[k], x, v, reference, h) > half_skin:
             return True
     return False
 
@@ -492,9 +501,7 @@ def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, n
     moved = 0
     for k in range(count):
         i = awake[k]
-        dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
-        speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
-        if math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed <= half_skin:
+        if _skin_travel(i, x, v, reference, h) <= half_skin:
             continue
         movers[moved] = i
         moved += 1
@@ -521,7 +528,7 @@ def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: W
                          w.neighbour_counts, w.listed, w.epoch[0])
     grid = w.grid.build(reference)
     w.epoch[0] += 1
-    cutoff2 = (2.0 * model.radius + model.skin) ** 2
+    cutoff2 = w.cutoff2
     if moved * FULL_SCAN_MOVERS > count:  # a collapsing pile: the parallel scan of every row is cheaper
         w.touched[:n] = 0
         _scan_neighbours(n, cutoff2, *grid.arrays, grid.sorted_positions, w.neighbours, w.neighbour_counts,
@@ -539,7 +546,7 @@ def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: W
     """Scan every awake particle's row at the rebuild positions (widening the rows if needed)."""
     n = int(state.active[0])
     grid = workspace.grid.build(state.reference_positions)
-    cutoff2 = (2.0 * model.radius + model.skin) ** 2
+    cutoff2 = workspace.cutoff2
     workspace.epoch[0] += 1
     scan = (n, cutoff2, *grid.arrays, grid.sorted_positions)
     _scan_neighbours(*scan, workspace.neighbours, workspace.neighbour_counts, state.asleep, workspace.listed,
@@ -1393,8 +1400,8 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
                 state.positions, state.velocities, w.positions_next, w.velocities_next, w.previous,
                 w.pre_velocities, w.mobility, w.awake, w.awake_count, state.asleep, state.slow_seconds,
                 state.rest_positions, w.neighbours, w.neighbour_counts, w.listed, w.epoch[0],
-                state.reference_positions, (2.0 * model.radius + model.skin) ** 2, *grid.arrays,
-                grid.sorted_positions, model.radius, dt, (SLEEP_SPEED * model.radius) ** 2,
+                state.reference_positions, w.cutoff2, *grid.arrays,
+                grid.sorted_positions, model.radius, dt, w.wake_speed2,
                 SLEEP_DISTANCE * model.radius, SLEEP_SECONDS)
 
 
@@ -1406,10 +1413,10 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
         return _pbd_substeps(x, v, w.positions_next, w.velocities_next, w.previous, w.pre_velocities, w.mobility,
                              w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts, w.pair_lambda,
                              state.reference_positions, w.awake, w.awake_count, state.asleep, state.slow_seconds,
-                             w.listed, w.epoch[0], w.fits, (2.0 * model.radius + model.skin) ** 2, *grid.arrays,
+                             w.listed, w.epoch[0], w.fits, w.cutoff2, *grid.arrays,
                              grid.sorted_positions, model.gravity, model.radius, model.restitution, model.friction,
                              model.static_friction, *w.obstacles, h, model.iterations, first, model.substeps,
-                             half_skin, fresh, (SLEEP_SPEED * model.radius) ** 2, int(w.awake_count[0]) < n)
+                             half_skin, fresh, w.wake_speed2, int(w.awake_count[0]) < n)
     method = METHODS[model.integrator]
     args = (w.neighbours, w.neighbour_counts, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
             model.pair_damping, model.wall_damping, model.pair_tangential, model.wall_tangential,
