@@ -153,8 +153,11 @@ def test_prefilled_block_of_800_comes_to_rest_and_stays():
 
 
 @pytest.mark.slow
-def test_prefilled_block_of_4000_comes_to_rest_and_stays():
-    assert_at_rest(*settle(4000, 0.1, 5.0, 1.0))
+@pytest.mark.parametrize("friction", [0.1, 0.5])
+def test_prefilled_block_of_4000_comes_to_rest_and_stays(friction):
+    # mu = 0.5 holds a steeper pile whose flanks could creep and avalanche for a long time:
+    # the window is five seconds long to show that they do not.
+    assert_at_rest(*settle(4000, friction, 5.0, 5.0))
 
 
 def test_sleeping_pile_stays_put_and_wakes_where_a_falling_particle_hits_it():

@@ -46,6 +46,15 @@ Corrections between particles are shared by mobility (``_count_contacts``, mass 
 averaged (``min(1, RELAXATION / contacts)``, Macklin et al. 2014); the static obstacles (walls,
 cylinders, emitter) are then projected exactly per particle in the same pass.
 
+Why anchored static friction.  A sticking particle pair keeps the relative position where it
+began sticking (``state.anchors``, up to ANCHORS per particle) and static friction pulls it
+back there.  Friction measured from the start of each substep instead (Mueller et al. 2020)
+lets the Jacobi passes' small residual slip of every substep add up into a creep that never
+stops; from the anchor the residual is a fixed small offset, as the resting overlap is in the
+normal direction, and a pile comes to rest and sleeps.  The particles do not rotate, so a
+particle on fewer than two supports gets no particle friction: it slides off as a sphere
+would roll off (HOLDING_SUPPORTS).
+
 Why Gauss-Seidel for the post-stabilisation only.  It runs over the few particles an impact
 left overlapping, serially in a fixed order (the same for any thread count), where Gauss-Seidel
 resolves an overlap at once; the substeps' Jacobi passes run over the whole pile in parallel.
@@ -108,6 +117,9 @@ OBSTACLE_WEIGHT = 8
 #: Post-stabilisation of PBD: at the end of a step, position-only passes (at most
 #: MAX_STABILIZATION) until no particle overlap exceeds STABILIZATION_TOLERANCE r.
 STABILIZATION_TOLERANCE = 0.01
+#: ... which moves an overlapping pair apart until it overlaps by this fraction of the
+#: tolerance (not all the way, see ``_stabilize``).
+STABILIZATION_TARGET = 0.99
 MAX_STABILIZATION = 16
 #: ... and their serial work is capped at about this many sweeps over the particles: a tall
 #: pile's resting compression under its own weight (above 1% of r at the bottom of 25 layers)
@@ -123,6 +135,20 @@ PARALLEL_THRESHOLD = 1000
 SLEEP_SPEED = 0.2
 SLEEP_DISTANCE = 0.01
 SLEEP_SECONDS = 0.5
+#: Static-friction anchors per particle ("pbd"): the particle contacts that remember where they
+#: began sticking.  Twelve equal spheres can touch one (the kissing number); a contact that
+#: finds no free anchor uses the substep's relative displacement instead.
+ANCHORS = 12
+#: A particle takes part in particle friction only while it rests on at least this many
+#: supports (particles below it, or obstacles); with fewer its particle contacts are
+#: frictionless (``UNHELD``).  The particles do not rotate: friction would hold one on a single
+#: support like a block on a slope, where a sphere rolls off whatever the friction (a stream
+#: landing on a cylinder's crest stacked into a column up to the emitter, and particles on a
+#: single support at the foot of a pile crept for seconds until they tumbled off).  On two or
+#: more supports it sits in a groove or pocket, where friction holds a sphere too.
+HOLDING_SUPPORTS = 2
+#: ``anchor_slots`` mark of the contacts of a particle on fewer than HOLDING_SUPPORTS supports.
+UNHELD = -2
 #: Obstacle contacts per particle: the container, the two cylinders, the emitter.
 _CONTAINER, _EMITTER = 0, 3
 N_OBSTACLES = 4
@@ -240,6 +266,11 @@ class GranularState:
         How long each awake particle has been still (s, ``_fall_asleep``).
     rest_positions : (N, 3) float64
         Where each particle's stillness began (m).
+    anchor_partners : (N, ANCHORS) int64
+        The particles j that particle i sticks to ("pbd"; -1: a free anchor).
+    anchors : (N, ANCHORS, 3) float64
+        x_i - x_j where each of those contacts began sticking (m): static friction holds the
+        pair's relative tangential position there (``_update_anchors``).
     """
 
     positions: np.ndarray
@@ -255,6 +286,8 @@ class GranularState:
     asleep: np.ndarray
     slow_seconds: np.ndarray
     rest_positions: np.ndarray
+    anchor_partners: np.ndarray
+    anchors: np.ndarray
 
 
 class Workspace:
@@ -268,6 +301,9 @@ class Workspace:
         Verlet list: the candidates of particle i are ``neighbours[i, :neighbour_counts[i]]``.
     pair_lambda : (N, K) float64
         Normal correction of each candidate contact in the current substep (m).
+    anchor_slots : (N, K) int64
+        The anchor (column of ``state.anchors``) of each candidate touching at the predicted
+        positions in the current substep, -1 for none (``_update_anchors``).
     obstacles : tuple
         ``obstacle_args(model)``, built once rather than every step.
     obstacle_lambda : (N, 4) float64
@@ -333,6 +369,7 @@ class Workspace:
         n = self.neighbour_counts.shape[0]
         self.neighbours = np.zeros((n, capacity), dtype=np.int64)
         self.pair_lambda = np.zeros((n, capacity), dtype=np.float64)
+        self.anchor_slots = np.full((n, capacity), -1, dtype=np.int64)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -639,11 +676,66 @@ def _predict(x, v, velocity_source, previous, pre_velocities, awake, count, neig
             obstacle_lambda[i, o] = 0.0
 
 
+@numba.njit(cache=True, inline="always")
+def _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partners, anchors, anchor_slots,
+                    supports, gravity, diameter2):
+    """Particle i's static-friction anchors at the predicted positions; returns its particle
+    contacts (``supports``: its obstacle contacts).
+
+    A particle on fewer than HOLDING_SUPPORTS supports (obstacles, and particles not above
+    it: every particle without gravity) keeps no anchors and its candidates are marked
+    UNHELD (frictionless).  Otherwise an anchor whose partner no longer touches i is freed,
+    and a touching candidate without one takes a free anchor at x_i - x_j of the start of the
+    substep (so in its first substep it acts as the substep's relative displacement, as in
+    Mueller et al. 2020).  ``anchor_slots[i]`` gets each candidate's anchor (-1: not touching,
+    or no anchor free).  Writes row i only.
+    """
+    contacts = 0
+    for slot in range(neighbour_counts[i]):
+        j = neighbours[i, slot]
+        rx, ry, rz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+        if rx * rx + ry * ry + rz * rz < diameter2:
+            contacts += 1
+            supports += rx * gravity[0] + ry * gravity[1] + rz * gravity[2] <= 0.0  # j not above i
+    if supports < HOLDING_SUPPORTS:
+        for a in range(ANCHORS):
+            anchor_partners[i, a] = -1
+        for slot in range(neighbour_counts[i]):
+            anchor_slots[i, slot] = UNHELD
+        return contacts
+    for a in range(ANCHORS):
+        j = anchor_partners[i, a]
+        if j >= 0:
+            rx, ry, rz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+            if rx * rx + ry * ry + rz * rz >= diameter2:
+                anchor_partners[i, a] = -1
+    for slot in range(neighbour_counts[i]):
+        j = neighbours[i, slot]
+        rx, ry, rz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+        found = -1
+        if rx * rx + ry * ry + rz * rz < diameter2:
+            free = -1
+            for a in range(ANCHORS):
+                if anchor_partners[i, a] == j:
+                    found = a
+                    break
+                if free < 0 and anchor_partners[i, a] < 0:
+                    free = a
+            if found < 0 and free >= 0:
+                found = free
+                anchor_partners[i, free] = j
+                for axis in range(3):
+                    anchors[i, free, axis] = previous[i, axis] - previous[j, axis]
+        anchor_slots[i, slot] = found
+    return contacts
+
+
 @numba.njit(parallel=True, cache=True)
-def _count_contacts(x, awake, count, neighbours, neighbour_counts, mobility, radius, box_min, box_max, capsules,
-                    emitter_center, emitter_radius):
+def _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anchor_partners, anchors,
+                    anchor_slots, mobility, gravity, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
     """The mobility (relative inverse mass) of every particle at the predicted positions:
-    1 / (max(c, 1) + OBSTACLE_WEIGHT s) for c particle and s obstacle contacts.
+    1 / (max(c, 1) + OBSTACLE_WEIGHT s) for c particle and s obstacle contacts; and the
+    static-friction anchors of its particle contacts (``_update_anchors``).
 
     Mass scaling for stacking (after Macklin et al. 2014, section 5.2): in a pair correction a
     particle held by many others or pressed against an obstacle acts heavier and moves less
@@ -654,12 +746,6 @@ def _count_contacts(x, awake, count, neighbours, neighbour_counts, mobility, rad
     diameter2 = 4.0 * radius * radius
     for k in prange(count):
         i = awake[k]
-        contacts = 0
-        for slot in range(neighbour_counts[i]):
-            j = neighbours[i, slot]
-            rx, ry, rz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
-            if rx * rx + ry * ry + rz * rz < diameter2:
-                contacts += 1
         supports = 0
         for o in range(N_OBSTACLES):
             if _near_obstacle(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
@@ -667,6 +753,8 @@ def _count_contacts(x, awake, count, neighbours, neighbour_counts, mobility, rad
                 hit, _, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
                                               capsules, emitter_center, emitter_radius)
                 supports += hit
+        contacts = _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partners, anchors,
+                                   anchor_slots, supports, gravity, diameter2)
         mobility[i] = 1.0 / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
 
 
@@ -694,13 +782,25 @@ def _pair_contact(x, xi, j, radius, diameter2):
 
 @numba.njit(parallel=True, cache=True)
 def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
-             mobility, radius, static_friction, depths, box_min, box_max, capsules, emitter_center, emitter_radius,
-             inv_h, update_velocities):
+             anchors, anchor_slots, mobility, radius, static_friction, depths, box_min, box_max, capsules,
+             emitter_center, emitter_radius, inv_h, update_velocities):
     """One Jacobi pass from ``x`` into ``x_next``: each particle gathers its share of every
-    overlap plus static friction (cancel the relative tangential displacement of the substep
-    while it is below mu_s * lambda), then is projected out of every obstacle exactly, with the
-    same static friction.  ``depths`` gets each particle's deepest particle overlap in ``x`` (m);
-    with ``update_velocities`` also v = (x_next - x_previous) / h."""
+    overlap plus static friction, then is projected out of every obstacle exactly, with static
+    friction too.
+
+    Static friction between particles holds the pair's relative tangential position at its
+    anchor (x_i - x_j where it began sticking) while the tangential offset from it is below
+    mu_s * lambda; beyond, the pair slips: the anchor moves to the start of the substep, so the
+    offset is the substep's relative displacement (which the next pass may stick again), and
+    the velocity pass applies the dynamic friction.  A persistent anchor is what makes the
+    friction static: the Jacobi passes leave a small residual offset each substep, which
+    restarted from zero every substep accumulates into a creep (a mu = 0.5 block's leaning
+    columns collapsed after 1.5 s that way) but measured from the anchor stays a fixed small
+    offset, like the resting overlap of the normal direction.  A particle on fewer than
+    HOLDING_SUPPORTS supports has no particle friction (``UNHELD``).  Obstacle contacts are
+    exact per pass, so they cancel the substep's tangential displacement.  ``depths`` gets each
+    particle's deepest particle overlap in ``x`` (m); with ``update_velocities`` also
+    v = (x_next - x_previous) / h."""
     diameter2 = 4.0 * radius * radius
     for k in prange(count):
         i = awake[k]
@@ -722,16 +822,28 @@ def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts,
             sx += share * depth * nx
             sy += share * depth * ny
             sz += share * depth * nz
-            # relative displacement in this substep, tangential part
-            ux = (xi[0] - previous[i, 0]) - (x[j, 0] - previous[j, 0])
-            uy = (xi[1] - previous[i, 1]) - (x[j, 1] - previous[j, 1])
-            uz = (xi[2] - previous[i, 2]) - (x[j, 2] - previous[j, 2])
+            # relative position from the anchor (or the start of the substep), tangential part
+            a = anchor_slots[i, slot]
+            if a == UNHELD:
+                found += 1
+                continue
+            if a >= 0:
+                ux = (xi[0] - x[j, 0]) - anchors[i, a, 0]
+                uy = (xi[1] - x[j, 1]) - anchors[i, a, 1]
+                uz = (xi[2] - x[j, 2]) - anchors[i, a, 2]
+            else:
+                ux = (xi[0] - previous[i, 0]) - (x[j, 0] - previous[j, 0])
+                uy = (xi[1] - previous[i, 1]) - (x[j, 1] - previous[j, 1])
+                uz = (xi[2] - previous[i, 2]) - (x[j, 2] - previous[j, 2])
             un = ux * nx + uy * ny + uz * nz
             tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
             if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
                 sx -= share * tx
                 sy -= share * ty
                 sz -= share * tz
+            elif a >= 0:  # slipping: restart from the substep's relative displacement
+                for axis in range(3):
+                    anchors[i, a, axis] = previous[i, axis] - previous[j, axis]
             found += 1
         scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
         px, py, pz = xi[0] + scale * sx, xi[1] + scale * sy, xi[2] + scale * sz
@@ -782,13 +894,14 @@ def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitu
 
 @numba.njit(parallel=True, cache=True)
 def _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, neighbour_counts, pair_lambda,
-                      obstacle_lambda, mobility, radius, h, restitution, friction, rest_speed, box_min, box_max,
+                      obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed, box_min, box_max,
                       capsules, emitter_center, emitter_radius):
     """Jacobi velocity pass from ``v`` into ``v_next`` over the contacts active in this substep.
 
     Both particles of a contact take the same shares as in the position pass, and the sum is
     averaged like the positions (summed friction changes of several contacts overshoot and
-    make a resting pile jitter); then every obstacle contact is applied exactly.
+    make a resting pile jitter); then every obstacle contact is applied exactly.  The contacts
+    of a particle on fewer than HOLDING_SUPPORTS supports have no friction (``UNHELD``).
     """
     diameter2 = 4.0 * radius * radius
     for k in prange(count):
@@ -809,7 +922,7 @@ def _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, ne
                           + (pre_velocities[i, 2] - pre_velocities[j, 2]) * nz)
             dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
                 nx, ny, nz, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], pre_normal, lam, h,
-                restitution, friction, rest_speed)
+                restitution, 0.0 if anchor_slots[i, slot] == UNHELD else friction, rest_speed)
             share = mobility_i / (mobility_i + mobility[j])
             ax += share * (dnx + dfx)
             ay += share * (dny + dfy)
@@ -987,8 +1100,8 @@ def _fall_asleep(x, v, x_next, v_next, previous, pre_velocities, mobility, awake
 
 @numba.njit(cache=True)
 def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, members, obstacle_lambda,
-                  neighbours, neighbour_counts, pair_lambda, reference, awake, awake_count, asleep, slow_seconds,
-                  listed, epoch, fits, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
+                  neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors, anchor_slots, reference,
+                  awake, awake_count, asleep, slow_seconds, listed, epoch, fits, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
                   gravity, radius, restitution, friction, static_friction, box_min, box_max, capsules,
                   emitter_center, emitter_radius, h, iterations, first, substeps, half_skin, fresh_list,
                   sleep_speed2, sleepers):
@@ -1017,18 +1130,18 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
             return s
         _predict(x, v, velocity, previous, pre_velocities, awake, count, neighbour_counts, pair_lambda,
                  obstacle_lambda, gravity, h)
-        _count_contacts(x, awake, count, neighbours, neighbour_counts, mobility, radius, box_min, box_max, capsules,
-                        emitter_center, emitter_radius)
+        _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anchor_partners, anchors,
+                        anchor_slots, mobility, gravity, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
         source, target = x, x_next
         for iteration in range(iterations):
             _project(source, target, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda,
-                     obstacle_lambda, mobility, radius, static_friction, depths, box_min, box_max, capsules,
+                     obstacle_lambda, anchors, anchor_slots, mobility, radius, static_friction, depths, box_min, box_max, capsules,
                      emitter_center, emitter_radius, 1.0 / h, iteration == iterations - 1)
             source, target = target, source
         if iterations % 2 == 1:
             _copy_rows(x_next, x, awake, count)
         _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, neighbour_counts, pair_lambda,
-                          obstacle_lambda, mobility, radius, h, restitution, friction, rest_speed, box_min,
+                          obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed, box_min,
                           box_max, capsules, emitter_center, emitter_radius)
         if restitution > 0.0:
             _rebound_positions(x, pre_velocities, awake, count, obstacle_lambda, radius, restitution, rest_speed,
@@ -1084,8 +1197,12 @@ def _stabilize(x, awake, count, asleep, depths, members, neighbours, neighbour_c
     as much as the impacts that left overlaps, not the whole pile.  A sleeping particle is
     immovable here too (mobility 0: the awake one moves by the whole depth).  The passes run
     serially in member order (the same for any thread count), which lets Gauss-Seidel resolve
-    each overlap at once: a pair moves apart by its whole depth, shared by mobility.  They stop
-    at the first pass that moves nothing, so every overlap is then verified to be at most the
+    each overlap at once: a pair moves apart until it overlaps by 0.99 of the tolerance, shared
+    by mobility.  Not further: the substeps hold the bottom of a pile compressed by more than
+    the tolerance, and a pair pushed all the way apart is compressed again by the next step, a
+    breathing that kept a settled pile creeping (pushed to half the tolerance, 92% of a
+    4000-particle mu = 0.5 pile was still awake after 8 s; to 0.99 of it, 4%).  They stop at
+    the first pass that moves nothing, so every overlap is then verified to be at most the
     tolerance.
     """
     _pair_depths(x, awake, count, neighbours, neighbour_counts, radius, depths)
@@ -1120,9 +1237,10 @@ def _stabilize(x, awake, count, asleep, depths, members, neighbours, neighbour_c
                     continue
                 moved = True
                 share = mobility[i] / (mobility[i] + mobility[j])
+                excess = depth - STABILIZATION_TARGET * tolerance
                 for axis in range(3):
-                    x[i, axis] += share * depth * normal[axis]
-                    x[j, axis] -= (1.0 - share) * depth * normal[axis]
+                    x[i, axis] += share * excess * normal[axis]
+                    x[j, axis] -= (1.0 - share) * excess * normal[axis]
                 if asleep[j]:
                     continue
                 _push_out_of_obstacles(x, j, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
@@ -1309,9 +1427,14 @@ def _clear_of_obstacles(model: GranularModel, points: np.ndarray, clearance: flo
 def prefill_positions(model: GranularModel) -> np.ndarray:
     """A jittered block of N particles standing on the floor, centred in the box.
 
-    Lattice spacing (2 + 2 GAP) r with jitter of +-GAP/2 r per axis, so no two particles touch.
-    The footprint is the smallest centred square whose layers below the lowest cylinder hold N
-    particles (at most the whole floor, then layers continue upwards around the obstacles).
+    Square layers of spacing (2 + 2 GAP) r, each shifted horizontally by a random offset of up
+    to half a spacing per axis, with jitter of +-GAP/2 r per axis, so no two particles touch.
+    The shifts make the particles of a layer land at random places on the one below: without
+    them the block is a stack of vertical columns, which static friction holds up as they are
+    (the particles do not roll) instead of letting them collapse into a pile.  The footprint
+    is the smallest centred square whose layers below the lowest cylinder hold N particles (at
+    most the whole floor less the room for the shifts, then layers continue upwards around the
+    obstacles).
 
     Raises
     ------
@@ -1322,7 +1445,7 @@ def prefill_positions(model: GranularModel) -> np.ndarray:
     spacing = r * (2.0 + 2.0 * GAP)
     inner_min = model.box_min + r * (1.0 + GAP)
     inner_max = model.box_max - r * (1.0 + GAP)
-    across = int(math.floor(min(inner_max[0] - inner_min[0], inner_max[2] - inner_min[2]) / spacing)) + 1
+    across = int(math.floor(min(inner_max[0] - inner_min[0], inner_max[2] - inner_min[2]) / spacing))
     lowest_obstacle = min(model.capsules[:, 1].min() - model.capsules[:, 6].max(),
                           model.emitter_center[1] - model.emitter_radius)
     layers_below = max(1, int(math.floor((lowest_obstacle - r - inner_min[1]) / spacing)) + 1)
@@ -1332,13 +1455,15 @@ def prefill_positions(model: GranularModel) -> np.ndarray:
     centre = 0.5 * (model.box_min + model.box_max)
     gx, gy, gz = np.meshgrid(centre[0] + offsets, inner_min[1] + np.arange(layers) * spacing,
                              centre[2] + offsets, indexing="ij")
+    rng = np.random.default_rng(model.seed)
+    shifts = rng.uniform(-0.5 * spacing, 0.5 * spacing, size=(2, 1, layers, 1))
+    gx, gz = gx + shifts[0], gz + shifts[1]
     order = np.lexsort((gz.ravel(), gx.ravel(), gy.ravel()))  # layer by layer from the floor
     sites = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)[order]
     sites = sites[_clear_of_obstacles(model, sites, r * (1.0 + GAP))]
     if sites.shape[0] < model.n_particles:
         raise ConfigError(f"n_particles must be at most {sites.shape[0]} to prefill the box with "
                           f"radius {r:g} m (got {model.n_particles})")
-    rng = np.random.default_rng(model.seed)
     jitter = rng.uniform(-0.5 * GAP * r, 0.5 * GAP * r, size=(model.n_particles, 3))
     return np.ascontiguousarray(sites[:model.n_particles] + jitter)
 
@@ -1412,7 +1537,7 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
         grid = w.grid
         return _pbd_substeps(x, v, w.positions_next, w.velocities_next, w.previous, w.pre_velocities, w.mobility,
                              w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts, w.pair_lambda,
-                             state.reference_positions, w.awake, w.awake_count, state.asleep, state.slow_seconds,
+                             state.anchor_partners, state.anchors, w.anchor_slots, state.reference_positions, w.awake, w.awake_count, state.asleep, state.slow_seconds,
                              w.listed, w.epoch[0], w.fits, w.cutoff2, *grid.arrays,
                              grid.sorted_positions, model.gravity, model.radius, model.restitution, model.friction,
                              model.static_friction, *w.obstacles, h, model.iterations, first, model.substeps,
@@ -1529,7 +1654,8 @@ class Granular(Scene):
             emitter_rate=np.array([self._initial_rate]), emitter_debt=np.zeros(1), energy_budget=np.zeros(1),
             reference_positions=positions.copy(), neighbours_valid=np.zeros(1, dtype=np.int64),
             work=np.zeros((work_arrays, n, 3)), integrator_steps=np.zeros(1, dtype=np.int64),
-            asleep=np.zeros(n, dtype=np.int64), slow_seconds=np.zeros(n), rest_positions=positions.copy())
+            asleep=np.zeros(n, dtype=np.int64), slow_seconds=np.zeros(n), rest_positions=positions.copy(),
+            anchor_partners=np.full((n, ANCHORS), -1, dtype=np.int64), anchors=np.zeros((n, ANCHORS, 3)))
         kinetic, potential = _energies(state.positions, state.velocities, active, m.mass, m.gravity,
                                        m.potential_offset)
         state.energy_budget[0] = kinetic + potential
@@ -1648,6 +1774,8 @@ class Granular(Scene):
         state.asleep[:] = 0
         state.slow_seconds[:] = 0.0
         state.rest_positions[:] = state.positions
+        state.anchor_partners[:] = -1
+        state.anchors[:] = 0.0
         np.copyto(state.reference_positions, state.positions)
         self.workspace.built = False
         kinetic, potential = _energies(state.positions, state.velocities, n, m.mass, m.gravity,
