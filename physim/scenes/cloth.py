@@ -654,15 +654,10 @@ SPRING_FAMILIES = np.array([[0, 1, 0], [1, 0, 0], [1, 1, 1], [1, -1, 1], [0, 2, 
 FAMILY_ROWS = 2
 
 
-def family_rest_lengths(positions: np.ndarray, nx: int, ny: int) -> np.ndarray:
-    """Rest lengths (m) of the spring of each family from each particle, (6, N); 0 where none."""
-    n = nx * ny
-    rows, columns = np.divmod(np.arange(n), nx)
-    rest = np.zeros((SPRING_FAMILIES.shape[0], n))
-    for family, (row_step, column_step, _) in enumerate(SPRING_FAMILIES):
-        first = np.flatnonzero((rows + row_step < ny) & (columns + column_step >= 0) & (columns + column_step < nx))
-        rest[family, first] = np.linalg.norm(positions[first] - positions[first + row_step * nx + column_step], axis=1)
-    return rest
+def family_rest_lengths(spacing: float) -> np.ndarray:
+    """Rest length (m) of the springs of each family, (6,): the grid's spacing times the length of
+    the family's step (every spring of a family is a translate of the others)."""
+    return spacing * np.hypot(SPRING_FAMILIES[:, 0], SPRING_FAMILIES[:, 1]).astype(np.float64)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -676,20 +671,26 @@ def _to_columns(x, v, columns):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _family_row(columns, totals, buffer, family, row, nx, ny, rest, stiffness, damping, row_start, row_end):
-    """The springs of ``family`` that start in ``row``: forces into ``buffer`` (3, nx), then added to
-    the totals (3, N) of their ends that lie in rows ``row_start:row_end``.
+def _family_row(columns, totals, family, row, nx, ny, rest, stiffness, damping):
+    """Add the forces of the springs of ``family`` that start in ``row`` to the force totals of
+    their two ends: ``totals`` (4, 3, nx) holds rows ``r`` at ``r % 3`` (a ring of three rows,
+    enough because no spring spans more than FAMILY_ROWS rows) and scratch at 3.
 
-    Three loops over contiguous columns, each vectorised by the compiler (the (6, N) columns and
-    the (3, N) totals make every access a unit stride).
+    A spring within one row shares an end with the next spring, so its forces go through the
+    scratch row first, in three loops the compiler vectorises (the (6, N) columns make every access
+    a unit stride).  A spring between two rows adds to both at once: one scalar loop, which
+    measured faster than the three vector loops.  Either way a total receives one term per family
+    and row, so its terms come in the same order whatever the loop shape.
     """
     row_step, column_step, kind = SPRING_FAMILIES[family, 0], SPRING_FAMILIES[family, 1], SPRING_FAMILIES[family, 2]
     if row + row_step >= ny:
         return
-    start = row * nx + max(0, -column_step)
+    first = max(0, -column_step)  # the column of the first spring's first end
+    start = row * nx + first
     count = nx - abs(column_step)
     offset = row_step * nx + column_step
     k, c = stiffness[kind], damping[kind]
+    mine, theirs, scratch = totals[row % 3], totals[(row + row_step) % 3], totals[3]
     for t in range(count):
         i = start + t
         j = i + offset
@@ -699,62 +700,83 @@ def _family_row(columns, totals, buffer, family, row, nx, ny, rest, stiffness, d
         dx, dy, dz = dx * inverse, dy * inverse, dz * inverse
         rate = dx * (columns[3, i] - columns[3, j]) + dy * (columns[4, i] - columns[4, j]) + \
             dz * (columns[5, i] - columns[5, j])
-        f = k * (length - rest[family, i]) + c * rate  # Hooke plus dashpot; -f on i, +f on j
-        buffer[0, t] = f * dx
-        buffer[1, t] = f * dy
-        buffer[2, t] = f * dz
-    if row >= row_start:
+        f = k * (length - rest[family]) + c * rate  # Hooke plus dashpot; -f on i, +f on j
+        if row_step == 0:
+            scratch[0, t] = f * dx
+            scratch[1, t] = f * dy
+            scratch[2, t] = f * dz
+        else:
+            mine[0, first + t] -= f * dx
+            mine[1, first + t] -= f * dy
+            mine[2, first + t] -= f * dz
+            theirs[0, first + column_step + t] += f * dx
+            theirs[1, first + column_step + t] += f * dy
+            theirs[2, first + column_step + t] += f * dz
+    if row_step == 0:
         for t in range(count):
-            totals[0, start + t] -= buffer[0, t]
-            totals[1, start + t] -= buffer[1, t]
-            totals[2, start + t] -= buffer[2, t]
-    if row_start <= row + row_step < row_end:
+            mine[0, first + t] -= scratch[0, t]
+            mine[1, first + t] -= scratch[1, t]
+            mine[2, first + t] -= scratch[2, t]
         for t in range(count):
-            totals[0, start + offset + t] += buffer[0, t]
-            totals[1, start + offset + t] += buffer[1, t]
-            totals[2, start + offset + t] += buffer[2, t]
+            mine[0, first + column_step + t] += scratch[0, t]
+            mine[1, first + column_step + t] += scratch[1, t]
+            mine[2, first + column_step + t] += scratch[2, t]
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _start_totals(totals, vertex_forces, row, nx, ny):
+    """Start the ring slot of ``row`` (see :func:`_family_row`) from the row's wind forces."""
+    if row < ny:
+        slot = totals[row % 3]
+        for column in range(nx):
+            slot[0, column] = vertex_forces[row * nx + column, 0]
+            slot[1, column] = vertex_forces[row * nx + column, 1]
+            slot[2, column] = vertex_forces[row * nx + column, 2]
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate,
                   write_rows, contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping,
-                  totals, buffer, vertex_forces):
+                  totals, vertex_forces):
     """Accelerations ``acceleration`` (N, 3) of the particles in rows ``row_start:row_end``; with
     ``integrate`` also their symplectic Euler step of ``h`` s.
 
     Rows in order, the six families of each row in order: a particle's total is complete once its
     own row is done (the springs ending at it start at most FAMILY_ROWS rows before), and it is
-    stepped right away.  Only these rows' totals are written; the springs reaching in from the
-    FAMILY_ROWS rows before are computed here again, so no two parallel parts write one place.
-    Every total starts from the wind force ``vertex_forces`` (N, 3) (:func:`gather_wind`; zero
-    without air), then adds the springs in one fixed order, whatever the parts, so the result
-    does not depend on the thread count.  The step reads ``columns`` (another part reads them
-    too) and writes the new state into ``next_columns``, and with ``write_rows``
-    also into ``x``, ``v`` (N, 3); ``acceleration`` is written only with ``write_rows``.  With
-    ``contacts`` it keeps the old positions in ``previous`` and clears ``touched``.  It is the
-    arithmetic of ``physim.integrators``' symplectic Euler kernel, component by component.
+    stepped right away, so the totals need only a ring of three rows, ``totals`` (4, 3, nx), that
+    stays in the L1 cache.  The springs reaching in from the FAMILY_ROWS rows before are computed
+    here again, so no two parallel parts write one place.  Every total starts from the wind force
+    ``vertex_forces`` (N, 3) (:func:`gather_wind`; zero without air), then adds the springs in one
+    fixed order, whatever the parts, so the result does not depend on the thread count.  The step
+    reads ``columns`` (another part reads them too) and writes the new state into
+    ``next_columns``, and with ``write_rows`` also into ``x``, ``v`` (N, 3); ``acceleration`` is
+    written only with ``write_rows``.  With ``contacts`` it keeps the old positions in
+    ``previous`` and clears ``touched``.  It is the arithmetic of ``physim.integrators``'
+    symplectic Euler kernel, component by component.
     """
-    for i in range(row_start * nx, row_end * nx):
-        totals[0, i] = vertex_forces[i, 0]
-        totals[1, i] = vertex_forces[i, 1]
-        totals[2, i] = vertex_forces[i, 2]
-    for row in range(max(row_start - FAMILY_ROWS, 0), row_end):
+    first = max(row_start - FAMILY_ROWS, 0)
+    _start_totals(totals, vertex_forces, first, nx, ny)
+    _start_totals(totals, vertex_forces, first + 1, nx, ny)
+    for row in range(first, row_end):
+        _start_totals(totals, vertex_forces, row + 2, nx, ny)  # the slot of row - 1, stepped already
         # one call per family, so each inlined copy has constant offsets (1.15x faster than a loop)
-        _family_row(columns, totals, buffer, 0, row, nx, ny, rest, stiffness, damping, row_start, row_end)
-        _family_row(columns, totals, buffer, 1, row, nx, ny, rest, stiffness, damping, row_start, row_end)
-        _family_row(columns, totals, buffer, 2, row, nx, ny, rest, stiffness, damping, row_start, row_end)
-        _family_row(columns, totals, buffer, 3, row, nx, ny, rest, stiffness, damping, row_start, row_end)
-        _family_row(columns, totals, buffer, 4, row, nx, ny, rest, stiffness, damping, row_start, row_end)
-        _family_row(columns, totals, buffer, 5, row, nx, ny, rest, stiffness, damping, row_start, row_end)
+        _family_row(columns, totals, 0, row, nx, ny, rest, stiffness, damping)
+        _family_row(columns, totals, 1, row, nx, ny, rest, stiffness, damping)
+        _family_row(columns, totals, 2, row, nx, ny, rest, stiffness, damping)
+        _family_row(columns, totals, 3, row, nx, ny, rest, stiffness, damping)
+        _family_row(columns, totals, 4, row, nx, ny, rest, stiffness, damping)
+        _family_row(columns, totals, 5, row, nx, ny, rest, stiffness, damping)
         if row < row_start:
             continue
-        for i in range(row * nx, row * nx + nx):
+        total = totals[row % 3]
+        for column in range(nx):
+            i = row * nx + column
             w = inv_mass[i]
             u0, u1, u2 = columns[3, i], columns[4, i], columns[5, i]
             if w != 0.0:
-                a0 = gravity[0] + w * totals[0, i] - linear_damping * u0
-                a1 = gravity[1] + w * totals[1, i] - linear_damping * u1
-                a2 = gravity[2] + w * totals[2, i] - linear_damping * u2
+                a0 = gravity[0] + w * total[0, column] - linear_damping * u0
+                a1 = gravity[1] + w * total[1, column] - linear_damping * u1
+                a2 = gravity[2] + w * total[2, column] - linear_damping * u2
             else:
                 a0, a1, a2 = 0.0, 0.0, 0.0
             if write_rows:
@@ -788,25 +810,25 @@ def _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previ
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def _spring_pass(nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, write_rows, contacts,
-                 touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers,
-                 vertex_forces, chunks):
+                 touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, vertex_forces,
+                 chunks):
     """:func:`_springs_rows` over all rows, in ``chunks`` parallel parts of whole rows: one parallel loop."""
     if chunks > 1:
         for chunk in prange(chunks):
             row_start, row_end = _chunk(0, ny, chunk, chunks)
             _springs_rows(row_start, row_end, nx, ny, columns, next_columns, x, v, previous, acceleration, h,
                           integrate, write_rows, contacts, touched, inv_mass, gravity, linear_damping, rest,
-                          stiffness, damping, totals, buffers[chunk], vertex_forces)
+                          stiffness, damping, totals[chunk], vertex_forces)
     else:
         _springs_rows(0, ny, nx, ny, columns, next_columns, x, v, previous, acceleration, h, integrate, write_rows,
-                      contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals,
-                      buffers[0], vertex_forces)
+                      contacts, touched, inv_mass, gravity, linear_damping, rest, stiffness, damping, totals[0],
+                      vertex_forces)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def spring_accelerations(x, v, t, out, nx, ny, rest, stiffness, damping, inv_mass, gravity, linear_damping,
                          triangles, vertex_triangle_start, vertex_triangles, wind, air, gust_ratios, gust_weights,
-                         gust_phases, columns, totals, buffers, triangle_forces, vertex_forces, touched, chunks):
+                         gust_phases, columns, totals, triangle_forces, vertex_forces, touched, chunks):
     """Accelerations ``out`` (N, 3) in m/s^2 of the spring cloth: springs, wind, gravity, linear drag.
 
     The ``accel(x, v, t, out, *args)`` of :mod:`physim.integrators`: :func:`_spring_pass` without
@@ -817,7 +839,7 @@ def spring_accelerations(x, v, t, out, nx, ny, rest, stiffness, damping, inv_mas
                     vertex_triangles, triangle_forces, vertex_forces, chunks)
     _to_columns(x, v, columns)
     _spring_pass(nx, ny, columns, columns, x, v, x, out, 0.0, False, True, False, touched, inv_mass, gravity,
-                 linear_damping, rest, stiffness, damping, totals, buffers, vertex_forces, chunks)
+                 linear_damping, rest, stiffness, damping, totals, vertex_forces, chunks)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -880,7 +902,7 @@ springs_frame = numba.njit(error_model="numpy")(_springs_frame)
 def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, nx, ny, inv_mass, gravity,
                              linear_damping, rest, stiffness, damping, triangles, vertex_triangle_start,
                              vertex_triangles, wind, air, gust_ratios, gust_weights, gust_phases, states, totals,
-                             buffers, triangle_forces, vertex_forces, self_collision, neighbours, counts, thickness,
+                             triangle_forces, vertex_forces, self_collision, neighbours, counts, thickness,
                              self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes,
                              previous, corrections, touched):
     """``substeps`` symplectic Euler steps of the spring cloth, one parallel loop per step.
@@ -909,7 +931,7 @@ def symplectic_springs_frame(x, v, t0, c, substeps, work, count, chunks, nx, ny,
         # x, v and the accelerations as rows only when read: by the contacts, the wind or the caller
         write_rows = contacts or aero or step == substeps - 1
         _spring_pass(nx, ny, now, later, x, v, previous, acceleration, h, True, write_rows, contacts, touched,
-                     inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, buffers, vertex_forces,
+                     inv_mass, gravity, linear_damping, rest, stiffness, damping, totals, vertex_forces,
                      chunks)
         count[0] += 1
         if contacts:
@@ -1007,9 +1029,8 @@ class ClothModel:
         (:func:`physim.constraints.tethers`; -1 without a pin).
     stiffness, damping : ndarray (3,)
         Spring constants (N/m) and dashpots (N s/m) of the springs model, per kind.
-    family_rest : ndarray (6, N)
-        Rest length (m) of each :data:`SPRING_FAMILIES` spring from each particle (springs model:
-        the force pass runs over these; 0 where there is no spring or for xpbd).
+    family_rest : ndarray (6,)
+        Rest length (m) of the springs of each :data:`SPRING_FAMILIES` family (springs model).
     triangles : ndarray (T, 3) int64
     vertex_triangle_start, vertex_triangles : arrays
         Triangles of each vertex, compressed rows.
@@ -1042,9 +1063,9 @@ class ClothModel:
         substep ``shares_substep[0]`` (s), recomputed when a step uses another substep.
     previous, triangle_forces, vertex_forces, corrections, normals, touched
         Scratch buffers.
-    spring_states, force_totals, row_buffers : ndarrays (2, 6, N), (3, N), (threads, 3, nx)
-        The springs model's scratch: the state as columns, the force per particle and each
-        parallel part's row of spring forces (see :func:`_springs_rows`).
+    spring_states, force_rows : ndarrays (2, 6, N), (threads, 4, 3, nx)
+        The springs model's scratch: the state as columns, and each parallel part's ring of
+        three rows of force totals plus a row of spring forces (see :func:`_family_row`).
     """
 
     nx: int
@@ -1094,8 +1115,7 @@ class ClothModel:
     shares_substep: np.ndarray
     corrections: np.ndarray
     spring_states: np.ndarray
-    force_totals: np.ndarray
-    row_buffers: np.ndarray
+    force_rows: np.ndarray
     normals: np.ndarray
     neighbour_lists: NeighbourLists
     touched: np.ndarray
@@ -1197,7 +1217,7 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         colour_starts=built.colour_starts, chains=chains, chain_scratch=chains.scratch(), kinds=kinds,
         anchors=anchors, anchor_lengths=anchor_lengths,
         stiffness=np.asarray(p["stiffness"], dtype=np.float64), damping=np.asarray(p["damping"], dtype=np.float64),
-        family_rest=family_rest_lengths(positions, nx, ny) if springs else np.zeros((0, n)),
+        family_rest=family_rest_lengths(spacing),
         triangles=triangles, vertex_triangle_start=triangle_start, vertex_triangles=vertex_triangles,
         gravity=np.asarray(p["gravity"], dtype=np.float64),
         air=np.array([p["air_density"], p["drag_coefficient"], p["lift_coefficient"], p["gust_strength"],
@@ -1213,8 +1233,8 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         linear_damping=p["linear_damping"], parallel=n >= PARALLEL_THRESHOLD,
         previous=np.zeros((n, 3)), triangle_forces=np.zeros((triangles.shape[0], 3)), vertex_forces=np.zeros((n, 3)),
         shares=np.zeros((m, 2)), shares_substep=np.zeros(1), corrections=np.zeros((n, 3)),
-        spring_states=np.zeros((2, 6, n) if springs else (2, 6, 0)), force_totals=np.zeros((3, n)),
-        row_buffers=np.zeros((numba.config.NUMBA_NUM_THREADS, 3, nx)),
+        spring_states=np.zeros((2, 6, n) if springs else (2, 6, 0)),
+        force_rows=np.zeros((numba.config.NUMBA_NUM_THREADS, 4, 3, nx)),
         normals=np.zeros((n, 3)),
         neighbour_lists=NeighbourLists(n, p["thickness"]),
         touched=np.zeros(n, dtype=np.uint8),
@@ -1277,7 +1297,7 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
                                  model.linear_damping, model.family_rest, model.stiffness, model.damping,
                                  model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
                                  model.air, model.gust_ratios, model.gust_weights, model.gust_phases,
-                                 model.spring_states, model.force_totals, model.row_buffers, model.triangle_forces,
+                                 model.spring_states, model.force_rows, model.triangle_forces,
                                  model.vertex_forces, model.self_collision, lists.neighbours, lists.counts,
                                  model.thickness, model.self_friction, model.margin, model.friction, model.ground,
                                  model.ground_height, model.spheres, model.capsules, model.boxes, model.previous,
@@ -1292,7 +1312,7 @@ def spring_arguments(model: ClothModel, state: ClothState, chunks: int) -> tuple
     return (model.nx, model.ny, model.family_rest, model.stiffness, model.damping, model.inv_mass, model.gravity,
             model.linear_damping, model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
             model.air, model.gust_ratios, model.gust_weights, model.gust_phases, model.spring_states[0],
-            model.force_totals, model.row_buffers, model.triangle_forces, model.vertex_forces, model.touched,
+            model.force_rows, model.triangle_forces, model.vertex_forces, model.touched,
             chunks)
 
 
