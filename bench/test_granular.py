@@ -95,6 +95,12 @@ def test_thesis_style_granular_2000_particles(benchmark):
     benchmark.pedantic(baseline.step, args=(FRAME,), rounds=3 if QUICK else 10, iterations=1, warmup_rounds=1)
 
 
+#: Simulated seconds the 32,768 block settles before it is timed: it collapses, comes to rest
+#: and falls asleep within about 5 s (98% asleep); the rest and the awake fraction at the start of
+#: the timing are recorded in extra_info.
+SETTLE_SECONDS = 8.0
+
+
 @pytest.mark.benchmark(group="granular step, 32768 settled")
 def test_granular_32768_settled(benchmark):
     n_particles = 4096 if QUICK else 32_768
@@ -102,12 +108,20 @@ def test_granular_32768_settled(benchmark):
     scene = Granular(n_particles=n_particles, prefill=True)
     scene.step(FRAME)
     first = time.perf_counter() - start
-    for _ in range(int(2.0 / FRAME)):  # let the block collapse and settle
+    start = time.perf_counter()
+    for _ in range(int(SETTLE_SECONDS / FRAME)):  # let the block collapse, come to rest and sleep
         scene.step(FRAME)
-    benchmark.extra_info.update(size=f"N={n_particles}", first_step_seconds=first,
-                                kinetic_energy_per_particle=scene.energy()["kinetic"] / n_particles)
+    settle = time.perf_counter() - start
+    awake = float(np.mean(scene.state.asleep[:n_particles] == 0))
+    kinetic = scene.energy()["kinetic"] / n_particles
+    benchmark.extra_info.update(size=f"N={n_particles}", first_step_seconds=first, settle_seconds=SETTLE_SECONDS,
+                                settle_wall_seconds=settle, awake_fraction=awake,
+                                kinetic_energy_per_particle=kinetic)
+    print(f"\ngranular {n_particles}: settled {SETTLE_SECONDS:g} s in {settle:.1f} s wall, {awake:.1%} awake, "
+          f"{kinetic:.2e} J per particle")
     benchmark.pedantic(scene.step, args=(FRAME,), rounds=10 if QUICK else 60, iterations=1, warmup_rounds=1)
     steps_per_second = 1.0 / benchmark.stats.stats.median
     benchmark.extra_info["steps_per_second"] = steps_per_second
-    print(f"\ngranular {n_particles} settled: {steps_per_second:.1f} steps/s (goal >= 60)")
+    print(f"granular {n_particles} settled: {steps_per_second:.1f} steps/s (goal >= 60)")
+    assert kinetic < 1e-4, f"the block is not at rest: {kinetic:.2e} J per particle"
     assert_goal(steps_per_second >= 60.0, f"32,768 settled: {steps_per_second:.1f} steps/s < 60")

@@ -114,6 +114,12 @@ ENERGY_BOUND = 2.0
 #: Mass scaling of the Jacobi shares (``_count_contacts``): an obstacle contact weighs as much
 #: as eight particle contacts, so a particle landing on a wall takes ~9/10 of the overlap.
 OBSTACLE_WEIGHT = 8
+#: ... and of a particle one diameter lower than another, as much as this many of the upper
+#: one (shock propagation): without it the Jacobi passes' resting compression grew by ~0.3% of r
+#: per layer of load, 8% of r under the 27 layers of a 32,768-particle pile, which the
+#: post-stabilisation fought every step (the pile never came to rest); with it the deepest
+#: overlap of a settled 4000-particle pile is 0.7% of r.
+HEIGHT_RATIO = 4.0
 #: Post-stabilisation of PBD: at the end of a step, position-only passes (at most
 #: MAX_STABILIZATION) until no particle overlap exceeds STABILIZATION_TOLERANCE r.
 STABILIZATION_TOLERANCE = 0.01
@@ -732,16 +738,22 @@ def _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partner
 
 @numba.njit(parallel=True, cache=True)
 def _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anchor_partners, anchors,
-                    anchor_slots, mobility, gravity, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
+                    anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules,
+                    emitter_center, emitter_radius):
     """The mobility (relative inverse mass) of every particle at the predicted positions:
-    1 / (max(c, 1) + OBSTACLE_WEIGHT s) for c particle and s obstacle contacts; and the
+    exp(height_scale * height) / (max(c, 1) + OBSTACLE_WEIGHT s) for c particle and s obstacle
+    contacts, the height (m) along ``up`` (the unit vector against gravity); and the
     static-friction anchors of its particle contacts (``_update_anchors``).
 
     Mass scaling for stacking (after Macklin et al. 2014, section 5.2): in a pair correction a
     particle held by many others or pressed against an obstacle acts heavier and moves less
     than a free one hitting it, like shock propagation, so one pass removes most of an impact's
-    overlap and the weight of a pile reaches the floor within a few passes.  Sleeping particles
-    keep mobility 0 (immovable, ``_fall_asleep``).
+    overlap.  The height factor (HEIGHT_RATIO per diameter) makes the lower particle of a pair
+    heavier: the correction goes mostly to the upper one, so the weight of the layers above
+    does not press the lower ones down and the resting compression does not grow with the
+    depth in the pile.  The exponent is capped at 700 (no overflow; only the ratio of two
+    touching particles' mobilities matters).  Sleeping particles keep mobility 0 (immovable,
+    ``_fall_asleep``).
     """
     diameter2 = 4.0 * radius * radius
     for k in prange(count):
@@ -755,7 +767,8 @@ def _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anc
                 supports += hit
         contacts = _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partners, anchors,
                                    anchor_slots, supports, gravity, diameter2)
-        mobility[i] = 1.0 / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
+        lift = min(height_scale * (x[i, 0] * up[0] + x[i, 1] * up[1] + x[i, 2] * up[2]), 700.0)
+        mobility[i] = math.exp(lift) / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
 
 
 @numba.njit(cache=True, inline="always")
@@ -1114,6 +1127,8 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
     which the next prediction reads); the results always end in ``x`` and ``v``.
     """
     g = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
+    up = (-gravity[0] / g, -gravity[1] / g, -gravity[2] / g) if g > 0.0 else (0.0, 0.0, 0.0)
+    height_scale = math.log(HEIGHT_RATIO) / (2.0 * radius)
     rest_speed = 2.0 * g * h
     pending = False  # the latest velocities are in v_next
     for s in range(first, substeps):
@@ -1131,7 +1146,7 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
         _predict(x, v, velocity, previous, pre_velocities, awake, count, neighbour_counts, pair_lambda,
                  obstacle_lambda, gravity, h)
         _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anchor_partners, anchors,
-                        anchor_slots, mobility, gravity, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
+                        anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
         source, target = x, x_next
         for iteration in range(iterations):
             _project(source, target, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda,
