@@ -45,9 +45,23 @@ _H, _HALF_H, _SIXTH_H, _H2, _THREE_HALF_H = range(5)
 PARALLEL_THRESHOLD = 20_000
 
 
+@numba.njit(cache=True)
+def fill_coefficients(c, dt):
+    """Write the step coefficients (h, h/2, h/6, h^2, 3h/2) of a step of ``dt`` s into ``c``
+    (5,), in its dtype (each computed in float64, then rounded once): a step's way, allocating
+    nothing."""
+    c[_H] = dt
+    c[_HALF_H] = dt / 2.0
+    c[_SIXTH_H] = dt / 6.0
+    c[_H2] = dt * dt
+    c[_THREE_HALF_H] = 1.5 * dt
+
+
 def coefficients(dt: float, dtype) -> np.ndarray:
-    """The step coefficients (h, h/2, h/6, h^2, 3h/2) in ``dtype``."""
-    return np.array([dt, dt / 2.0, dt / 6.0, dt * dt, 1.5 * dt], dtype=dtype)
+    """The step coefficients (h, h/2, h/6, h^2, 3h/2) in ``dtype``, as a new (5,) array."""
+    c = np.empty(5, dtype=dtype)
+    fill_coefficients(c, dt)
+    return c
 
 
 # Each kernel walks the state as flat (3N,) views: one element-wise loop that LLVM vectorises.

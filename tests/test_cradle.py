@@ -233,9 +233,6 @@ def test_fused_rk4_agrees_with_physim_integrators():
         cradle._rk4_flight(theta, omega, 0.01, theta, omega, stages, model.force_args)
     assert np.allclose(theta, x[:, 0], rtol=0, atol=1e-14)
     assert np.allclose(omega, v[:, 0], rtol=0, atol=1e-14)
-    coefficients = np.zeros(5)
-    cradle._fill_coefficients(coefficients, 0.01)
-    assert np.array_equal(coefficients, physim.integrators.coefficients(0.01, np.float64))
 
 
 def test_generic_integrator_path_k_out_and_checkpoint(tmp_path):

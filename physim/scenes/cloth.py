@@ -1063,6 +1063,9 @@ class ClothModel:
         substep ``shares_substep[0]`` (s), recomputed when a step uses another substep.
     previous, triangle_forces, vertex_forces, corrections, normals, touched
         Scratch buffers.
+    step_coefficients : ndarray (5,)
+        Scratch: the springs model's integrator coefficients of the substep
+        (:func:`physim.integrators.fill_coefficients`).
     spring_states, force_rows : ndarrays (2, 6, N), (threads, 4, 3, nx)
         The springs model's scratch: the state as columns, and each parallel part's ring of
         three rows of force totals plus a row of spring forces (see :func:`_family_row`).
@@ -1119,6 +1122,7 @@ class ClothModel:
     normals: np.ndarray
     neighbour_lists: NeighbourLists
     touched: np.ndarray
+    step_coefficients: np.ndarray
 
     @property
     def n_particles(self) -> int:
@@ -1238,6 +1242,7 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         normals=np.zeros((n, 3)),
         neighbour_lists=NeighbourLists(n, p["thickness"]),
         touched=np.zeros(n, dtype=np.uint8),
+        step_coefficients=np.zeros(5),
     )
     velocities = np.zeros((n, 3))
     if model_name == "springs":
@@ -1291,8 +1296,9 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
     if model.self_collision:
         lists.find(state.positions, _search_radius(model, state, dt, math.inf), chunks)
     if model.integrator == "symplectic_euler":
+        integrators.fill_coefficients(model.step_coefficients, h)
         symplectic_springs_frame(state.positions, state.velocities, state.clock[0],
-                                 integrators.coefficients(h, state.positions.dtype), model.substeps, state.work,
+                                 model.step_coefficients, model.substeps, state.work,
                                  state.count, chunks, model.nx, model.ny, model.inv_mass, model.gravity,
                                  model.linear_damping, model.family_rest, model.stiffness, model.damping,
                                  model.triangles, model.vertex_triangle_start, model.vertex_triangles, state.wind,
@@ -1324,8 +1330,9 @@ def generic_springs_frame(model: ClothModel, state: ClothState, h: float, chunks
     Does not advance the gust clock.
     """
     integrator = integrators.METHODS[model.integrator]
+    integrators.fill_coefficients(model.step_coefficients, h)
     springs_frame(integrator.kernel(model.n_particles), spring_accelerations, spring_arguments(model, state, chunks),
-                  state.positions, state.velocities, state.clock[0], integrators.coefficients(h, state.positions.dtype),
+                  state.positions, state.velocities, state.clock[0], model.step_coefficients,
                   model.substeps, state.work, state.count, chunks, model.inv_mass,
                   model.self_collision, model.neighbour_lists.neighbours, model.neighbour_lists.counts, model.thickness,
                   model.self_friction, model.margin, model.friction, model.ground, model.ground_height,

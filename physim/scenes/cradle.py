@@ -277,22 +277,12 @@ def _advance_rk4(theta, omega, impacts, dt, substeps, trial_theta, trial_omega, 
             remaining -= time
 
 
-@numba.njit(cache=True)
-def _fill_coefficients(c, h):
-    """physim.integrators.coefficients(h) written into ``c`` (no allocation)."""
-    c[0] = h
-    c[1] = h / 2.0
-    c[2] = h / 6.0
-    c[3] = h * h
-    c[4] = 1.5 * h
-
-
 def _generic_flight(kernel, force_args, x, v, h, c, history, history_count, history_step):
     """One step of a physim.integrators kernel over the (N, 3) form of the angles."""
     if history_step[0] != h:  # multistep history belongs to another step length
         history_count[0] = 0
         history_step[0] = h
-    _fill_coefficients(c, h)
+    _integrators.fill_coefficients(c, h)
     kernel(_generic_accel, force_args, x, v, 0.0, c, history, history_count)
 
 
