@@ -181,7 +181,7 @@ def _collide_range(start, end, x, previous, inv_mass, margin, friction, ground, 
     # the few near a shape (that made it 20x faster than calling a helper per shape and particle).
     if not ground and spheres.shape[0] + capsules.shape[0] + boxes.shape[0] == 0:
         return
-    for i in range(start, end):
+    for i in range(np.uint64(start), np.uint64(end)):  # unsigned: no negative-index wraparound
         if inv_mass[i] == 0.0:
             continue
         if ground and x[i, 1] < ground_height + margin:
@@ -262,9 +262,15 @@ def _neighbours_range(start, end, radius2, origin, inv_cell, table_mask, cell_st
     # grid's sorted copy (consecutive particles scan the same buckets, every read is sequential),
     # and keeps a candidate without a branch: 1.3x faster than in id order through ``x`` with
     # branches (7.3 -> 5.6 ms per search at 128 x 128, 1 thread); the lists come out the same.
-    last = neighbours.shape[1] - 1
+    # The candidate loop runs on unsigned indices into flat rows: Numba then drops the negative-index
+    # wraparound of every access and the row-stride multiplication (31 instead of 45 instructions
+    # per candidate, the search 1.3x faster; the lists are the same).
+    last = np.uint64(neighbours.shape[1] - 1)
+    flat = sorted_positions.reshape(sorted_positions.size)
     for s in range(start, end):
         i = sorted_ids[s]
+        row = neighbours[i]
+        own = np.uint64(s)
         xi, yi, zi = sorted_positions[s, 0], sorted_positions[s, 1], sorted_positions[s, 2]
         fx = (xi - origin[0]) * inv_cell
         fy = (yi - origin[1]) * inv_cell
@@ -273,18 +279,19 @@ def _neighbours_range(start, end, radius2, origin, inv_cell, table_mask, cell_st
         lx = cx - 1 if fx - cx < 0.5 else cx
         ly = cy - 1 if fy - cy < 0.5 else cy
         lz = cz - 1 if fz - cz < 0.5 else cz
-        found = 0
+        found = np.uint64(0)
         for corner in range(8):
             key = cell_key(lx + (corner >> 2), ly + ((corner >> 1) & 1), lz + (corner & 1))
             bucket = key_bucket(key, table_mask)
-            for slot in range(cell_start[bucket], cell_start[bucket + 1]):
-                dx = sorted_positions[slot, 0] - xi
-                dy = sorted_positions[slot, 1] - yi
-                dz = sorted_positions[slot, 2] - zi
+            for slot in range(np.uint64(cell_start[bucket]), np.uint64(cell_start[bucket + 1])):
+                at = np.uint64(3) * slot
+                dx = flat[at] - xi
+                dy = flat[at + np.uint64(1)] - yi
+                dz = flat[at + np.uint64(2)] - zi
                 # write every candidate at the next free place and keep it if it counts: which of
                 # the ~6 candidates per neighbour count is unpredictable, a misprediction as a branch
-                neighbours[i, min(found, last)] = sorted_ids[slot]
-                found += (sorted_keys[slot] == key) & (slot != s) & (dx * dx + dy * dy + dz * dz < radius2)
+                row[min(found, last)] = sorted_ids[slot]
+                found += np.uint64((sorted_keys[slot] == key) & (slot != own) & (dx * dx + dy * dy + dz * dz < radius2))
         counts[i] = found
 
 
@@ -348,21 +355,31 @@ class NeighbourLists:
 
 @numba.njit(cache=True, error_model="numpy")
 def _separate_range(start, end, x, previous, inv_mass, neighbours, counts, thickness, friction, corrections):
+    # unsigned indices: Numba then drops the negative-index wraparound of every access (and the
+    # flat positions the row-stride multiplication), as in physim.constraints._project_range
     thickness2 = thickness * thickness
-    for i in range(start, end):
+    flat = x.reshape(x.size)
+    before = previous.reshape(previous.size)
+    one, two = np.uint64(1), np.uint64(2)
+    for i in range(np.uint64(start), np.uint64(end)):
         corrections[i, 0] = 0.0
         corrections[i, 1] = 0.0
         corrections[i, 2] = 0.0
         wi = inv_mass[i]
         if wi == 0.0:
             continue
+        a = np.uint64(3) * i
+        xi, yi, zi = flat[a], flat[a + one], flat[a + two]
+        mx, my, mz = xi - before[a], yi - before[a + one], zi - before[a + two]  # i's substep motion
+        row = neighbours[i]
         contacts = 0
         sx, sy, sz = 0.0, 0.0, 0.0
-        for n in range(counts[i]):
-            j = neighbours[i, n]
-            dx = x[i, 0] - x[j, 0]
-            dy = x[i, 1] - x[j, 1]
-            dz = x[i, 2] - x[j, 2]
+        for n in range(np.uint64(counts[i])):
+            j = np.uint64(row[n])
+            b = np.uint64(3) * j
+            dx = xi - flat[b]
+            dy = yi - flat[b + one]
+            dz = zi - flat[b + two]
             distance2 = dx * dx + dy * dy + dz * dz
             if distance2 >= thickness2 or distance2 == 0.0:
                 continue
@@ -371,9 +388,9 @@ def _separate_range(start, end, x, previous, inv_mass, neighbours, counts, thick
             push = share * (thickness - distance) / distance
             # friction: i moves toward the mean substep motion of the pair
             slip = friction * share
-            sx += push * dx + slip * ((x[j, 0] - previous[j, 0]) - (x[i, 0] - previous[i, 0]))
-            sy += push * dy + slip * ((x[j, 1] - previous[j, 1]) - (x[i, 1] - previous[i, 1]))
-            sz += push * dz + slip * ((x[j, 2] - previous[j, 2]) - (x[i, 2] - previous[i, 2]))
+            sx += push * dx + slip * ((flat[b] - before[b]) - mx)
+            sy += push * dy + slip * ((flat[b + one] - before[b + one]) - my)
+            sz += push * dz + slip * ((flat[b + two] - before[b + two]) - mz)
             contacts += 1
         if contacts > 0:  # Jacobi average: several contacts pushing alike do not overshoot
             corrections[i, 0] = sx / contacts
@@ -383,7 +400,7 @@ def _separate_range(start, end, x, previous, inv_mass, neighbours, counts, thick
 
 @numba.njit(cache=True, error_model="numpy")
 def _apply_range(start, end, x, corrections, touched):
-    for i in range(start, end):
+    for i in range(np.uint64(start), np.uint64(end)):  # unsigned: no negative-index wraparound
         if corrections[i, 0] != 0.0 or corrections[i, 1] != 0.0 or corrections[i, 2] != 0.0:
             x[i, 0] += corrections[i, 0]
             x[i, 1] += corrections[i, 1]
@@ -548,7 +565,7 @@ def wind_forces(x, v, t, wind, air, gust_ratios, gust_weights, gust_phases, tria
 
 @numba.njit(cache=True, error_model="numpy")
 def _predict_range(start, end, x, v, previous, forces, inv_mass, gravity, h, decay, speed_limit, touched):
-    for i in range(start, end):
+    for i in range(np.uint64(start), np.uint64(end)):  # unsigned: no negative-index wraparound
         previous[i, 0] = x[i, 0]
         previous[i, 1] = x[i, 1]
         previous[i, 2] = x[i, 2]
@@ -571,7 +588,7 @@ def _predict_range(start, end, x, v, previous, forces, inv_mass, gravity, h, dec
 
 @numba.njit(cache=True, error_model="numpy")
 def _velocities_range(start, end, x, v, previous, inv_mass, inverse_h):
-    for i in range(start, end):
+    for i in range(np.uint64(start), np.uint64(end)):  # unsigned: no negative-index wraparound
         if inv_mass[i] != 0.0:
             v[i, 0] = (x[i, 0] - previous[i, 0]) * inverse_h
             v[i, 1] = (x[i, 1] - previous[i, 1]) * inverse_h
