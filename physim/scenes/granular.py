@@ -907,8 +907,8 @@ def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitu
 
 @numba.njit(parallel=True, cache=True)
 def _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, neighbour_counts, pair_lambda,
-                      obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed, box_min, box_max,
-                      capsules, emitter_center, emitter_radius):
+                      obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed, box_min,
+                      box_max, capsules, emitter_center, emitter_radius):
     """Jacobi velocity pass from ``v`` into ``v_next`` over the contacts active in this substep.
 
     Both particles of a contact take the same shares as in the position pass, and the sum is
@@ -1114,10 +1114,10 @@ def _fall_asleep(x, v, x_next, v_next, previous, pre_velocities, mobility, awake
 @numba.njit(cache=True)
 def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, members, obstacle_lambda,
                   neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors, anchor_slots, reference,
-                  awake, awake_count, asleep, slow_seconds, listed, epoch, fits, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
-                  gravity, radius, restitution, friction, static_friction, box_min, box_max, capsules,
-                  emitter_center, emitter_radius, h, iterations, first, substeps, half_skin, fresh_list,
-                  sleep_speed2, sleepers):
+                  awake, awake_count, asleep, slow_seconds, listed, epoch, fits, cutoff2, origin, inv_cell, dims,
+                  cell_start, sorted_ids, sorted_positions, gravity, radius, restitution, friction,
+                  static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h, iterations, first,
+                  substeps, half_skin, fresh_list, sleep_speed2, sleepers):
     """Run substeps ``first..substeps-1`` over the awake particles; return the first one that
     needs a new neighbour list (``fits[0]`` = 0 when it needs wider rows).
 
@@ -1146,18 +1146,19 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
         _predict(x, v, velocity, previous, pre_velocities, awake, count, neighbour_counts, pair_lambda,
                  obstacle_lambda, gravity, h)
         _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anchor_partners, anchors,
-                        anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules, emitter_center, emitter_radius)
+                        anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules,
+                        emitter_center, emitter_radius)
         source, target = x, x_next
         for iteration in range(iterations):
             _project(source, target, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda,
-                     obstacle_lambda, anchors, anchor_slots, mobility, radius, static_friction, depths, box_min, box_max, capsules,
-                     emitter_center, emitter_radius, 1.0 / h, iteration == iterations - 1)
+                     obstacle_lambda, anchors, anchor_slots, mobility, radius, static_friction, depths, box_min,
+                     box_max, capsules, emitter_center, emitter_radius, 1.0 / h, iteration == iterations - 1)
             source, target = target, source
         if iterations % 2 == 1:
             _copy_rows(x_next, x, awake, count)
         _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, neighbour_counts, pair_lambda,
-                          obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed, box_min,
-                          box_max, capsules, emitter_center, emitter_radius)
+                          obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed,
+                          box_min, box_max, capsules, emitter_center, emitter_radius)
         if restitution > 0.0:
             _rebound_positions(x, pre_velocities, awake, count, obstacle_lambda, radius, restitution, rest_speed,
                                box_min, box_max, capsules, emitter_center, emitter_radius)
@@ -1552,7 +1553,8 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
         grid = w.grid
         return _pbd_substeps(x, v, w.positions_next, w.velocities_next, w.previous, w.pre_velocities, w.mobility,
                              w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts, w.pair_lambda,
-                             state.anchor_partners, state.anchors, w.anchor_slots, state.reference_positions, w.awake, w.awake_count, state.asleep, state.slow_seconds,
+                             state.anchor_partners, state.anchors, w.anchor_slots, state.reference_positions, w.awake,
+                             w.awake_count, state.asleep, state.slow_seconds,
                              w.listed, w.epoch[0], w.fits, w.cutoff2, *grid.arrays,
                              grid.sorted_positions, model.gravity, model.radius, model.restitution, model.friction,
                              model.static_friction, *w.obstacles, h, model.iterations, first, model.substeps,
