@@ -468,8 +468,8 @@ def gusty_wind(wind, time, air, ratios, weights, phases):
 @numba.njit(cache=True, error_model="numpy")
 def _triangle_forces_range(start, end, x, v, triangles, wx, wy, wz, air, out):
     density, drag, lift = air[0], air[1], air[2]
-    for t in range(start, end):
-        a, b, c = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+    for t in range(np.uint64(start), np.uint64(end)):  # unsigned: no negative-index wraparound
+        a, b, c = np.uint64(triangles[t, 0]), np.uint64(triangles[t, 1]), np.uint64(triangles[t, 2])
         e1x, e1y, e1z = x[b, 0] - x[a, 0], x[b, 1] - x[a, 1], x[b, 2] - x[a, 2]
         e2x, e2y, e2z = x[c, 0] - x[a, 0], x[c, 1] - x[a, 1], x[c, 2] - x[a, 2]
         nx = e1y * e2z - e1z * e2y
@@ -509,10 +509,10 @@ def _triangle_forces_range(start, end, x, v, triangles, wx, wy, wz, air, out):
 
 @numba.njit(cache=True, error_model="numpy")
 def _gather_wind_range(start, end, triangle_forces, vertex_triangle_start, vertex_triangles, out):
-    for i in range(start, end):
+    for i in range(np.uint64(start), np.uint64(end)):  # unsigned: no negative-index wraparound
         fx, fy, fz = 0.0, 0.0, 0.0
-        for e in range(vertex_triangle_start[i], vertex_triangle_start[i + 1]):
-            t = vertex_triangles[e]
+        for e in range(np.uint64(vertex_triangle_start[i]), np.uint64(vertex_triangle_start[i + np.uint64(1)])):
+            t = np.uint64(vertex_triangles[e])
             fx += triangle_forces[t, 0]
             fy += triangle_forces[t, 1]
             fz += triangle_forces[t, 2]
