@@ -1,4 +1,4 @@
-"""Soak runs: each default scene for 60 simulated seconds in CI, 10 minutes with ``-m slow``.
+"""Soak runs: each default scene for 60 simulated seconds and for 10 minutes (marked slow).
 
 At the end: no divergence (a step would have raised), energy within the scene's bound, and the
 scene's geometric promise still kept (containment, no pass-through, rods of fixed length).

@@ -80,7 +80,7 @@ from ..draw import Boxes, Capsules, DrawList, Spheres
 from ..errors import ConfigError
 from ..grid import (CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, threads_for, dense_cell,
                     dense_neighbour_range)
-from ..integrators import METHODS, coefficients
+from ..integrators import METHODS, fill_coefficients
 from .base import Scene
 
 #: The thesis's box (m).
@@ -335,6 +335,8 @@ class Workspace:
         A refresh's particles past skin/2, and the marks of the rows it must scan again.
     built : bool
         The list matches ``state.reference_positions``.
+    coefficients : (5,) float64
+        The "dem" integrator's step coefficients of the substep (``fill_coefficients``).
     """
 
     #: Initial candidates per particle; a dense pile has about 15 within (2 + SKIN) r.
@@ -369,6 +371,7 @@ class Workspace:
         self.movers = np.zeros(n, dtype=np.int64)
         self.touched = np.zeros(n, dtype=np.int64)
         self.built = False
+        self.coefficients = np.zeros(5, dtype=np.float64)
 
     def resize(self, capacity: int) -> None:
         """Make room for ``capacity`` candidates per particle (the list must be rebuilt)."""
@@ -1566,7 +1569,8 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
     # The first K n rows of the flat history as (K, n, 3): contiguous, as the kernels need.  Its
     # layout changes when n does, which is harmless: every emission restarts the history.
     work = state.work.reshape(-1)[: state.work.shape[0] * n * 3].reshape(state.work.shape[0], n, 3)
-    return _dem_substeps(method.kernel(n), dem_accelerations, args, x[:n], v[:n], coefficients(h, x.dtype),
+    fill_coefficients(w.coefficients, h)
+    return _dem_substeps(method.kernel(n), dem_accelerations, args, x[:n], v[:n], w.coefficients,
                          work, state.integrator_steps, state.reference_positions, w.awake, h, first,
                          model.substeps, half_skin, fresh)
 
