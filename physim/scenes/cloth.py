@@ -674,7 +674,7 @@ FAMILY_ROWS = 2
 def family_rest_lengths(spacing: float) -> np.ndarray:
     """Rest length (m) of the springs of each family, (6,): the grid's spacing times the length of
     the family's step (every spring of a family is a translate of the others)."""
-    return spacing * np.hypot(SPRING_FAMILIES[:, 0], SPRING_FAMILIES[:, 1]).astype(np.float64)
+    return spacing * np.hypot(SPRING_FAMILIES[:, 0], SPRING_FAMILIES[:, 1])
 
 
 @numba.njit(cache=True, error_model="numpy")

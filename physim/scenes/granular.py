@@ -309,7 +309,8 @@ class Workspace:
         Normal correction of each candidate contact in the current substep (m).
     anchor_slots : (N, K) int64
         The anchor (column of ``state.anchors``) of each candidate touching at the predicted
-        positions in the current substep, -1 for none (``_update_anchors``).
+        positions in the current substep, -1 for none, UNHELD for every candidate of a particle
+        without particle friction (``_update_anchors``).
     obstacles : tuple
         ``obstacle_args(model)``, built once rather than every step.
     obstacle_lambda : (N, 4) float64
@@ -503,6 +504,15 @@ def _needs_rebuild(x, v, reference, awake, count, h, half_skin):
     return False
 
 
+@numba.njit(cache=True, inline="always")
+def _touch_row(i, neighbours, counts, touched):
+    """Mark 1 in ``touched`` the untouched particles that row i lists."""
+    for slot in range(min(counts[i], neighbours.shape[1])):
+        j = neighbours[i, slot]
+        if touched[j] == 0:
+            touched[j] = 1
+
+
 @numba.njit(cache=True)
 def _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch, cutoff2, origin, inv_cell, dims,
                   cell_start, sorted_ids, sorted_positions, neighbours, counts):
@@ -523,10 +533,7 @@ def _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch, c
                   cell_start, sorted_ids, sorted_positions, neighbours, counts)
         listed[m] = epoch
         most = max(most, counts[m])
-        for slot in range(min(counts[m], neighbours.shape[1])):
-            j = neighbours[m, slot]
-            if touched[j] == 0:
-                touched[j] = 1
+        _touch_row(m, neighbours, counts, touched)
     for i in range(n):
         if touched[i] == 1 and not asleep[i]:
             _scan_row(i, reference[i, 0], reference[i, 1], reference[i, 2], cutoff2, origin, inv_cell, dims,
@@ -553,10 +560,7 @@ def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, n
         moved += 1
         touched[i] = 2
         if listed[i] == epoch:
-            for slot in range(counts[i]):
-                j = neighbours[i, slot]
-                if touched[j] == 0:
-                    touched[j] = 1
+            _touch_row(i, neighbours, counts, touched)
         for axis in range(3):
             reference[i, axis] = x[i, axis]
     return moved
@@ -573,28 +577,24 @@ def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: W
     moved = _mark_movers(x, v, reference, w.awake, count, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
                          w.neighbour_counts, w.listed, w.epoch[0])
     grid = w.grid.build(reference)
-    w.epoch[0] += 1
-    cutoff2 = w.cutoff2
     if moved * FULL_SCAN_MOVERS > count:  # a collapsing pile: the parallel scan of every row is cheaper
         w.touched[:n] = 0
-        _scan_neighbours(n, cutoff2, *grid.arrays, grid.sorted_positions, w.neighbours, w.neighbour_counts,
-                         state.asleep, w.listed, w.epoch[0])
-        most = int(w.neighbour_counts[:n].max())
+        _scan_awake_rows(state, w, grid)
     else:
-        most = _refresh_rows(reference, n, state.asleep, w.movers, moved, w.touched, w.listed, w.epoch[0], cutoff2,
-                             *grid.arrays, grid.sorted_positions, w.neighbours, w.neighbour_counts)
-    if most > w.neighbours.shape[1]:
-        _rebuild_neighbours(model, state, workspace)  # rare growth: rescan every awake row, wider
+        w.epoch[0] += 1
+        most = _refresh_rows(reference, n, state.asleep, w.movers, moved, w.touched, w.listed, w.epoch[0],
+                             w.cutoff2, *grid.arrays, grid.sorted_positions, w.neighbours, w.neighbour_counts)
+        if most > w.neighbours.shape[1]:
+            _scan_awake_rows(state, w, grid)  # rare growth: rescan every awake row, wider
     state.neighbours_valid[0] = 1
 
 
-def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: Workspace) -> None:
-    """Scan every awake particle's row at the rebuild positions (widening the rows if needed)."""
+def _scan_awake_rows(state: GranularState, workspace: Workspace, grid) -> None:
+    """Scan every awake particle's row on ``grid``, built at the rebuild positions, under a new
+    epoch (every other row goes stale), widening the rows if a denser pile needs it."""
     n = int(state.active[0])
-    grid = workspace.grid.build(state.reference_positions)
-    cutoff2 = workspace.cutoff2
     workspace.epoch[0] += 1
-    scan = (n, cutoff2, *grid.arrays, grid.sorted_positions)
+    scan = (n, workspace.cutoff2, *grid.arrays, grid.sorted_positions)
     _scan_neighbours(*scan, workspace.neighbours, workspace.neighbour_counts, state.asleep, workspace.listed,
                      workspace.epoch[0])
     most = int(workspace.neighbour_counts[:n].max()) if n else 0
@@ -602,6 +602,11 @@ def _rebuild_neighbours(model: GranularModel, state: GranularState, workspace: W
         workspace.resize(most)
         _scan_neighbours(*scan, workspace.neighbours, workspace.neighbour_counts, state.asleep,
                          workspace.listed, workspace.epoch[0])
+
+
+def _rebuild_neighbours(state: GranularState, workspace: Workspace) -> None:
+    """Scan every awake particle's row at the rebuild positions (widening the rows if needed)."""
+    _scan_awake_rows(state, workspace, workspace.grid.build(state.reference_positions))
     state.neighbours_valid[0] = 1
     workspace.fits[0] = 1
     workspace.built = True
@@ -838,10 +843,10 @@ def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts,
             sx += share * depth * nx
             sy += share * depth * ny
             sz += share * depth * nz
+            found += 1
             # relative position from the anchor (or the start of the substep), tangential part
             a = anchor_slots[i, slot]
             if a == UNHELD:
-                found += 1
                 continue
             if a >= 0:
                 ux = (xi[0] - x[j, 0]) - anchors[i, a, 0]
@@ -860,7 +865,6 @@ def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts,
             elif a >= 0:  # slipping: restart from the substep's relative displacement
                 for axis in range(3):
                     anchors[i, a, axis] = previous[i, axis] - previous[j, axis]
-            found += 1
         scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
         px, py, pz = xi[0] + scale * sx, xi[1] + scale * sy, xi[2] + scale * sz
         for o in range(N_OBSTACLES):
@@ -1125,8 +1129,7 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
     needs a new neighbour list (``fits[0]`` = 0 when it needs wider rows).
 
     Each substep first wakes the sleeping particles a moving one may touch (``_wake``; not
-    needed while none sleeps).  The
-    Jacobi passes alternate between ``x`` and ``x_next`` (the velocity pass writes ``v_next``,
+    needed while none sleeps).  The Jacobi passes alternate between ``x`` and ``x_next`` (the velocity pass writes ``v_next``,
     which the next prediction reads); the results always end in ``x`` and ``v``.
     """
     g = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
@@ -1531,7 +1534,7 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
             fresh = False
             if not workspace.built or not workspace.fits[0]:
                 # after a load, or to widen the rows: the same list the uninterrupted run has
-                _rebuild_neighbours(model, state, workspace)
+                _rebuild_neighbours(state, workspace)
             if state.neighbours_valid[0] == 0:
                 _refresh_neighbours(model, state, workspace, h)
                 fresh = True  # the first substep runs on it even if a particle is faster than skin/2h
