@@ -292,6 +292,60 @@ def _counting_sort(positions, origin, inv_cell, dense, dims, table_mask, limit, 
     return 0
 
 
+@numba.njit(cache=True, inline="always")
+def _shift_slot(source, target, sorted_ids, sorted_positions, slot_of):
+    """Move the particle in slot ``source`` to slot ``target``."""
+    j = sorted_ids[source]
+    sorted_ids[target] = j
+    slot_of[j] = target
+    for axis in range(3):
+        sorted_positions[target, axis] = sorted_positions[source, axis]
+
+
+@numba.njit(cache=True)
+def _move_dense(positions, ids, origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids, sorted_positions,
+                slot_of):
+    """Re-bin the particles ``ids`` of a dense grid at their new ``positions`` in place; returns
+    how many are unusable (as ``_counting_sort``; the grid is then inconsistent).
+
+    A particle leaving cell ``old`` for cell ``new`` takes its place among the ids of ``new``
+    (ascending, as the stable sort puts them), the slots in between shift by one and the starts
+    of the cells in between by one: O(cells and slots between old and new) per particle, no
+    pass over the whole table.
+    """
+    for k in range(ids.shape[0]):
+        i = ids[k]
+        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+        if not _usable(x, y, z, origin, inv_cell, limit):
+            return 1
+        cx, cy, cz = dense_cell(x, y, z, origin, inv_cell, dims)
+        new = dense_cell_index(cx, cy, cz, dims)
+        old = cell_of[i]
+        slot = slot_of[i]
+        if new != old:
+            target = cell_start[new]
+            while target < cell_start[new + 1] and sorted_ids[target] < i:
+                target += 1
+            if new > old:  # the slots after i up to the target move one down
+                for q in range(slot + 1, target):
+                    _shift_slot(q, q - 1, sorted_ids, sorted_positions, slot_of)
+                slot = target - 1
+                for c in range(old + 1, new + 1):
+                    cell_start[c] -= 1
+            else:  # the slots from the target up to i move one up
+                for q in range(slot - 1, target - 1, -1):
+                    _shift_slot(q, q + 1, sorted_ids, sorted_positions, slot_of)
+                slot = target
+                for c in range(new + 1, old + 1):
+                    cell_start[c] += 1
+            sorted_ids[slot] = i
+            slot_of[i] = slot
+            cell_of[i] = new
+        for axis in range(3):
+            sorted_positions[slot, axis] = positions[i, axis]
+    return 0
+
+
 @numba.njit(parallel=True, cache=True)
 def permute(source, order, out):
     """Gather ``out[k] = source[order[k]]`` for a (N,) or (N, D) array (in parallel)."""
@@ -389,6 +443,8 @@ class UniformGrid:
         self.sorted_keys = np.zeros(0, dtype=np.int64)
         self.cell_of = np.zeros(0, dtype=np.int64)
         self._keys = np.zeros(0, dtype=np.int64)
+        self._slot_of = np.zeros(0, dtype=np.int64)
+        self._slots_known = False  # _slot_of is the inverse of sorted_ids (``update``)
         self.n_particles = 0
 
     def _set_table(self, size: int, name: str, detail: str) -> None:
@@ -415,6 +471,7 @@ class UniformGrid:
         self.sorted_ids = np.zeros(n, dtype=np.int64)
         self.sorted_positions = np.zeros((n, 3))
         self.cell_of = np.zeros(n, dtype=np.int64)
+        self._slot_of = np.zeros(n, dtype=np.int64)
         if not self.dense:
             self.sorted_keys = np.zeros(n, dtype=np.int64)
             self._keys = np.zeros(n, dtype=np.int64)
@@ -456,7 +513,43 @@ class UniformGrid:
             bad = _counting_sort(positions, self.origin, self.inv_cell, self.dense, self.dims, self.table_mask,
                                  MAX_CELL_COORDINATE, self.cell_of, self._keys, self.cell_start, self._chunk_start,
                                  self.sorted_ids, self.sorted_positions, self.sorted_keys)
+        self._slots_known = False
         if bad:
+            _raise_bad_positions(positions, self.origin, self.inv_cell)
+        return self
+
+    def update(self, positions: np.ndarray, ids: np.ndarray) -> "UniformGrid":
+        """Re-bin only the particles ``ids`` after their positions changed (dense grids).
+
+        Afterwards every array is bitwise what :meth:`build` of ``positions`` gives, provided
+        the other rows of ``positions`` are those of the last build or update.  Costs
+        O(cells and slots between each particle's old and new cell) instead of a pass over all
+        cells: for a few particles that moved a cell or less, far cheaper than a build.
+
+        Parameters
+        ----------
+        positions : ndarray (N, 3) float64
+            All positions (m), the same N as the last build, C-contiguous.
+        ids : ndarray (M,) int64
+            The particles whose rows changed (each at most once).
+
+        Returns
+        -------
+        UniformGrid
+            ``self``, for chaining.
+        """
+        if not self.dense:
+            raise ConfigError("update applies to dense grids only (a build sorts a hashed grid)")
+        if positions.shape != (self.n_particles, 3) or not positions.flags.c_contiguous:
+            raise ConfigError(f"positions must be the C-contiguous ({self.n_particles}, 3) array of the last "
+                              f"build (got shape {positions.shape})")
+        if not self._slots_known:
+            inverse_permutation(self.sorted_ids, self._slot_of)
+            self._slots_known = True
+        bad = _move_dense(positions, ids, self.origin, self.inv_cell, self.dims, MAX_CELL_COORDINATE,
+                          self.cell_of, self.cell_start, self.sorted_ids, self.sorted_positions, self._slot_of)
+        if bad:
+            self._slots_known = False
             _raise_bad_positions(positions, self.origin, self.inv_cell)
         return self
 

@@ -61,14 +61,22 @@ def deepest_penetrations(x: np.ndarray, r: float) -> dict[str, float]:
 
 def assert_pour_contained(n_particles: int, seconds: float) -> None:
     """Pour ``n_particles`` for ``seconds``: after every step no particle is outside the box and
-    none penetrates a wall, cylinder, the emitter or another particle by more than 2% of r."""
+    none penetrates a wall, cylinder, the emitter or another particle by more than 2% of r, and
+    the neighbour row of every awake particle lists every particle it touches (the stream lands
+    at up to 8 m/s, where a substep travels 1.4 skin/2)."""
     scene = Granular(n_particles=n_particles)
     r = scene.model.radius
     worst = dict.fromkeys(("walls", "cylinders", "emitter", "particles"), -np.inf)
+    workspace = scene.workspace
     for _ in range(int(seconds / DT)):
         scene.step(DT)
         x = scene.positions
         assert np.all((x > BOX_MIN) & (x < BOX_MAX)), "a particle left the box"
+        awake = scene.state.asleep[:x.shape[0]] == 0
+        for i, j in pairs(x, 2.0 * r):
+            for a, b in ((i, j), (j, i)):
+                assert not awake[a] or b in workspace.neighbours[a, :workspace.neighbour_counts[a]], \
+                    f"particles {a} and {b} touch but {b} is not in {a}'s neighbour row"
         for name, depth in deepest_penetrations(x, r).items():
             worst[name] = max(worst[name], depth)
     assert scene.positions.shape[0] == n_particles, "the emitter released every particle"

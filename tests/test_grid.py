@@ -168,6 +168,30 @@ def test_build_counting_sort_and_no_reallocation():
     np.testing.assert_array_equal(dense.cell_of, expected)
 
 
+def test_update_of_moved_particles_equals_a_build():
+    # Particles moving within their cell, one cell along any axis, far across the grid, out of
+    # it (clamped into the border cells) and into crowded cells, in several rounds: the updated
+    # grid must be bitwise the grid a build of the new positions gives.
+    rng = np.random.default_rng(11)
+    positions = rng.random((400, 3)) * 2.0
+    positions[:100] = 0.5 + rng.random((100, 3)) * 0.2  # a crowded corner: long cells to shift past
+    updated = grid.UniformGrid(0.25, origin=(0, 0, 0), dims=(8, 8, 8)).build(positions)
+    for step in (0.01, 0.25, 3.0, 0.3):
+        ids = rng.choice(400, size=60, replace=False)
+        positions[ids] += rng.normal(scale=step, size=(60, 3))
+        updated.update(positions, ids)
+        built = grid.UniformGrid(0.25, origin=(0, 0, 0), dims=(8, 8, 8)).build(positions)
+        for name in ("cell_start", "sorted_ids", "sorted_positions", "cell_of"):
+            np.testing.assert_array_equal(getattr(updated, name), getattr(built, name), err_msg=name)
+    with pytest.raises(ConfigError, match="dense"):
+        grid.UniformGrid(0.25).build(positions).update(positions, ids)
+    with pytest.raises(ConfigError, match="positions"):
+        updated.update(positions[:10].copy(), ids[:1])
+    positions[ids[0]] = np.nan
+    with pytest.raises(ConfigError, match="finite"):
+        updated.update(positions, ids[:1])
+
+
 def test_permutation_and_inverse():
     rng = np.random.default_rng(7)
     positions = rng.random((300, 3))

@@ -102,9 +102,11 @@ RELAXATION = 1.5
 #: Verlet-list skin as a fraction of the radius: pairs closer than (2 + SKIN) r are candidates.
 SKIN = 0.5
 #: A refresh with more than one mover in FULL_SCAN_MOVERS awake particles scans every awake row
-#: (in parallel, the same rows) instead of the movers' and their neighbours' (serially): a
-#: mover costs a few row scans, a full scan one per particle.
-FULL_SCAN_MOVERS = 16
+#: (in parallel, the same rows) instead of the movers' and their neighbours' (serially): the
+#: serial refresh scans each row at most once, so it costs at most about as much as a full scan
+#: on one thread, and a mover of a sparse stream costs only a few row scans (the 2000 pour, ~85
+#: movers in ~1200 awake per substep: 30 us per refresh against 270 us for a full scan).
+FULL_SCAN_MOVERS = 2
 #: Gap (fraction of the radius) between a new particle and the emitter / its lattice neighbours.
 GAP = 0.1
 #: A step whose kinetic + gravitational energy exceeds this multiple of the energy the
@@ -141,6 +143,13 @@ PARALLEL_THRESHOLD = 1000
 SLEEP_SPEED = 0.2
 SLEEP_DISTANCE = 0.01
 SLEEP_SECONDS = 0.5
+#: A woken sleeper (it was still for SLEEP_SECONDS before) that stays still for this long falls
+#: asleep again: two steps at 60 Hz, so it is awake at the end of the step that woke it.  From
+#: zero (and with an island rule that also held awake every still particle touching one still
+#: for less than SLEEP_SECONDS, see ``_fall_asleep``), every particle a landing one came near
+#: stayed awake for 0.5 s or more: ~1240 of the 2000 pour's particles were awake while ~250
+#: moved, now ~600.
+REST_CONFIRMATION = 0.02
 #: Static-friction anchors per particle ("pbd"): the particle contacts that remember where they
 #: began sticking.  Twelve equal spheres can touch one (the kissing number); a contact that
 #: finds no free anchor uses the substep's relative displacement instead.
@@ -487,11 +496,11 @@ def _scan_neighbours(n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids,
 
 @numba.njit(cache=True, inline="always")
 def _skin_travel(i, x, v, reference, h):
-    """How far (m) particle i may be from its rebuild position by the end of a substep of ``h`` s:
-    its distance now plus its speed times h."""
+    """How far (m) particle i may be from its rebuild position during a substep of ``h`` s: the
+    farther end of its path x .. x + h v (a segment lies in any ball holding its ends)."""
     dx, dy, dz = x[i, 0] - reference[i, 0], x[i, 1] - reference[i, 1], x[i, 2] - reference[i, 2]
-    speed = math.sqrt(v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
-    return math.sqrt(dx * dx + dy * dy + dz * dz) + h * speed
+    ex, ey, ez = dx + h * v[i, 0], dy + h * v[i, 1], dz + h * v[i, 2]
+    return math.sqrt(max(dx * dx + dy * dy + dz * dz, ex * ex + ey * ey + ez * ez))
 
 
 @numba.njit(cache=True)
@@ -549,8 +558,14 @@ def _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch, c
 @numba.njit(cache=True)
 def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, neighbours, counts, listed, epoch):
     """First half of a refresh: every awake particle that may move past skin/2 this substep
-    (``_needs_rebuild``'s test) becomes a mover: its rebuild position becomes its position,
-    ``touched`` marks it 2 and the rows its old (valid) row lists 1.  Returns the movers."""
+    (``_needs_rebuild``'s test) becomes a mover: its rebuild position becomes the middle of its
+    path x .. x + h v, ``touched`` marks it 2 and the rows its old (valid) row lists 1.  Returns
+    the movers.
+
+    The middle, not x: the path then stays within h |v| / 2 of it, inside skin/2 up to
+    skin / h (12 m/s at the defaults; the fall from the emitter reaches 8.4 m/s), where from x
+    a particle faster than skin / 2h (6 m/s) would leave the skin within its first substep
+    and could pass a partner the list does not hold."""
     moved = 0
     for k in range(count):
         i = awake[k]
@@ -562,7 +577,7 @@ def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, n
         if listed[i] == epoch:
             _touch_row(i, neighbours, counts, touched)
         for axis in range(3):
-            reference[i, axis] = x[i, axis]
+            reference[i, axis] = x[i, axis] + 0.5 * h * v[i, axis]
     return moved
 
 
@@ -576,7 +591,7 @@ def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: W
     x, v, reference = state.positions, state.velocities, state.reference_positions
     moved = _mark_movers(x, v, reference, w.awake, count, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
                          w.neighbour_counts, w.listed, w.epoch[0])
-    grid = w.grid.build(reference)
+    grid = w.grid.update(reference, w.movers[:moved])  # only the movers' rebuild positions changed
     if moved * FULL_SCAN_MOVERS > count:  # a collapsing pile: the parallel scan of every row is cheaper
         w.touched[:n] = 0
         _scan_awake_rows(state, w, grid)
@@ -1027,7 +1042,9 @@ def _wake_near(i, reach, x, awake, awake_count, asleep, slow_seconds, neighbours
                reference, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions):
     """Wake the sleeping candidates of particle i closer than ``reach`` (m): append them to
     ``awake`` and give each its row of the list, scanned at its rebuild position as a full
-    rebuild would have.  Returns False if a woken row has more candidates than columns."""
+    rebuild would have.  A woken particle has been still for SLEEP_SECONDS: it needs only
+    REST_CONFIRMATION more to sleep again (a push that moves it restarts its count at zero).
+    Returns False if a woken row has more candidates than columns."""
     fits = True
     for slot in range(neighbour_counts[i]):
         j = neighbours[i, slot]
@@ -1037,7 +1054,7 @@ def _wake_near(i, reach, x, awake, awake_count, asleep, slow_seconds, neighbours
         if dx * dx + dy * dy + dz * dz >= reach * reach:
             continue
         asleep[j] = 0
-        slow_seconds[j] = 0.0
+        slow_seconds[j] = SLEEP_SECONDS - REST_CONFIRMATION
         awake[awake_count[0]] = j
         awake_count[0] += 1
         if listed[j] != epoch:
@@ -1078,8 +1095,9 @@ def _fall_asleep(x, v, x_next, v_next, previous, pre_velocities, mobility, awake
     began (``rest_positions``), so a slow creep does not count.  A particle that was not still
     wakes every sleeper it touches (closer than 2 r + 2 sleep_distance): a support that creeps
     away wakes what it held, as a Box2D island wakes as a whole.  A particle still for
-    ``sleep_seconds`` falls asleep if every awake particle it touches is still as long (a local
-    island: no sleeper is left touching a moving particle).
+    ``sleep_seconds`` falls asleep if every awake particle it touches was still in this step (a
+    local island: no sleeper is left touching a moving particle; a neighbour that is still but
+    not for as long does not push it, and wakes it as soon as it stirs).
     """
     count = awake_count[0]
     touching = 2.0 * radius + 2.0 * sleep_distance
@@ -1106,7 +1124,7 @@ def _fall_asleep(x, v, x_next, v_next, previous, pre_velocities, mobility, awake
         still = True
         for slot in range(neighbour_counts[i]):
             j = neighbours[i, slot]
-            if asleep[j] or slow_seconds[j] >= sleep_seconds:
+            if asleep[j] or slow_seconds[j] > 0.0:  # asleep, or still in this step
                 continue
             dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
             if dx * dx + dy * dy + dz * dz < touching * touching:
@@ -1537,7 +1555,7 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
                 _rebuild_neighbours(state, workspace)
             if state.neighbours_valid[0] == 0:
                 _refresh_neighbours(model, state, workspace, h)
-                fresh = True  # the first substep runs on it even if a particle is faster than skin/2h
+                fresh = True  # the first substep runs on it even if a particle is faster than skin/h
             done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
             if done < model.substeps and workspace.fits[0]:
                 state.neighbours_valid[0] = 0
