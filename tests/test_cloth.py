@@ -336,6 +336,26 @@ def test_explicit_euler_needs_the_smallest_substep_and_xpbd_is_stable_at_any_sti
         assert np.all(np.isfinite(sheet.positions)) and np.abs(sheet.velocities).max() < 20.0
 
 
+@pytest.mark.parametrize("axis", [0, 1])
+def test_the_guard_flags_a_grid_edge_stretched_beyond_ten_times_its_rest_length(axis):
+    flag = Cloth(nx=6, ny=5)
+    grid = flag.positions.reshape(5, 6, 3).copy()
+    spacing = flag.params["spacing"]
+    assert flag._divergence() is None
+    # move the particles past row/column 2 away, so the edges between 2 and 3 have length s (1 + strain)
+    for strain, flagged in ((9.5, False), (10.5, True)):
+        moved = grid.copy()
+        if axis == 0:
+            moved[3:, :, 1] -= strain * spacing
+        else:
+            moved[:, 3:, 0] += strain * spacing
+        flag.positions[:] = moved.reshape(-1, 3)
+        reason = flag._divergence()
+        assert (reason is not None) == flagged, reason
+        if flagged:
+            assert "stretched 10.5 times" in reason
+
+
 def test_a_diverging_run_raises_and_keeps_the_last_good_state():
     scene = spring_sheet("euler", 1)
     with pytest.raises(SimulationDiverged) as caught:

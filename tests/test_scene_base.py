@@ -130,6 +130,17 @@ def test_diverging_step_raises_and_keeps_the_last_good_state():
     assert np.all(np.isfinite(scene.state.positions))
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("where", [0, 6, 13, 99])
+def test_first_non_finite_finds_the_first_nan_or_inf(bad, where):
+    from physim.scenes.base import _first_non_finite
+    values = np.linspace(-1e300, 1e300, 100)
+    assert _first_non_finite(values) == -1
+    values[where] = bad
+    values[where + 1:] = np.nan  # later ones do not hide the first
+    assert _first_non_finite(values) == where
+
+
 @pytest.mark.parametrize("dt", [0.0, -0.1, float("nan"), 1.5, "0.1"])
 def test_step_rejects_bad_dt(dt):
     with pytest.raises(ConfigError, match="^dt must be"):

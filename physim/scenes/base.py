@@ -35,6 +35,11 @@ from ..errors import SimulationDiverged
 @numba.njit(cache=True)
 def _first_non_finite(flat):
     """Index of the first NaN/Inf in a 1-D array, or -1."""
+    finite = True
+    for i in range(flat.shape[0]):  # branch-free, so it vectorises: x - x is 0 unless x is NaN/Inf
+        finite &= flat[i] - flat[i] == 0.0
+    if finite:
+        return -1
     for i in range(flat.shape[0]):
         if not np.isfinite(flat[i]):
             return i

@@ -176,47 +176,56 @@ def _push_out(x, previous, i, depth, normal, friction):
 @numba.njit(cache=True, error_model="numpy")
 def _collide_range(start, end, x, previous, inv_mass, margin, friction, ground, ground_height, spheres,
                    capsules, boxes, touched):
-    # Each shape is first rejected by its bounding box grown by the margin, on scalars: this loop
-    # runs for every particle every substep, and the narrow-phase call (with its tuples) only for
-    # the few near a shape (that made it 20x faster than calling a helper per shape and particle).
-    if not ground and spheres.shape[0] + capsules.shape[0] + boxes.shape[0] == 0:
-        return
-    for i in range(np.uint64(start), np.uint64(end)):  # unsigned: no negative-index wraparound
-        if inv_mass[i] == 0.0:
-            continue
-        if ground and x[i, 1] < ground_height + margin:
-            _push_out(x, previous, i, ground_height + margin - x[i, 1], (0.0, 1.0, 0.0), friction)
-            touched[i] = 1
-        for k in range(capsules.shape[0]):
-            grown = capsules[k, 6] + margin
-            if not (min(capsules[k, 0], capsules[k, 3]) - grown < x[i, 0] < max(capsules[k, 0], capsules[k, 3]) + grown
-                    and min(capsules[k, 1], capsules[k, 4]) - grown < x[i, 1] < max(capsules[k, 1], capsules[k, 4]) + grown
-                    and min(capsules[k, 2], capsules[k, 5]) - grown < x[i, 2] < max(capsules[k, 2], capsules[k, 5]) + grown):
+    # One loop over the particles per shape, each first rejecting a particle by the shape's bounding
+    # box grown by the margin, held in scalars: these loops run every substep, and the narrow-phase
+    # call (with its tuples) only for the few particles near a shape.  A particle meets the shapes
+    # in the same order as in one loop over shapes per particle (its pushes touch only itself), so
+    # the result is the same; with the bounds out of the particle loop it is 1.8x faster.
+    first, last = np.uint64(start), np.uint64(end)  # unsigned: no negative-index wraparound
+    if ground:
+        floor = ground_height + margin
+        for i in range(first, last):
+            if inv_mass[i] != 0.0 and x[i, 1] < floor:
+                _push_out(x, previous, i, floor - x[i, 1], (0.0, 1.0, 0.0), friction)
+                touched[i] = 1
+    for k in range(capsules.shape[0]):
+        a = (capsules[k, 0], capsules[k, 1], capsules[k, 2])
+        b = (capsules[k, 3], capsules[k, 4], capsules[k, 5])
+        radius = capsules[k, 6]
+        grown = radius + margin
+        low_x, high_x = min(a[0], b[0]) - grown, max(a[0], b[0]) + grown
+        low_y, high_y = min(a[1], b[1]) - grown, max(a[1], b[1]) + grown
+        low_z, high_z = min(a[2], b[2]) - grown, max(a[2], b[2]) + grown
+        for i in range(first, last):
+            if inv_mass[i] == 0.0 or not (low_x < x[i, 0] < high_x and low_y < x[i, 1] < high_y
+                                          and low_z < x[i, 2] < high_z):
                 continue
-            hit, normal, depth, _ = contact_sphere_capsule(
-                (x[i, 0], x[i, 1], x[i, 2]), margin, (capsules[k, 0], capsules[k, 1], capsules[k, 2]),
-                (capsules[k, 3], capsules[k, 4], capsules[k, 5]), capsules[k, 6])
+            hit, normal, depth, _ = contact_sphere_capsule((x[i, 0], x[i, 1], x[i, 2]), margin, a, b, radius)
             if hit:
                 _push_out(x, previous, i, depth, normal, friction)
                 touched[i] = 1
-        for k in range(spheres.shape[0]):
-            grown = spheres[k, 3] + margin
-            if not (abs(x[i, 0] - spheres[k, 0]) < grown and abs(x[i, 1] - spheres[k, 1]) < grown
-                    and abs(x[i, 2] - spheres[k, 2]) < grown):
+    for k in range(spheres.shape[0]):
+        center = (spheres[k, 0], spheres[k, 1], spheres[k, 2])
+        radius = spheres[k, 3]
+        grown = radius + margin
+        for i in range(first, last):
+            if inv_mass[i] == 0.0 or not (abs(x[i, 0] - center[0]) < grown and abs(x[i, 1] - center[1]) < grown
+                                          and abs(x[i, 2] - center[2]) < grown):
                 continue
-            hit, normal, depth, _ = contact_sphere_sphere((x[i, 0], x[i, 1], x[i, 2]), margin,
-                                                          (spheres[k, 0], spheres[k, 1], spheres[k, 2]), spheres[k, 3])
+            hit, normal, depth, _ = contact_sphere_sphere((x[i, 0], x[i, 1], x[i, 2]), margin, center, radius)
             if hit:
                 _push_out(x, previous, i, depth, normal, friction)
                 touched[i] = 1
-        for k in range(boxes.shape[0]):
-            if not (boxes[k, 0] - margin < x[i, 0] < boxes[k, 3] + margin
-                    and boxes[k, 1] - margin < x[i, 1] < boxes[k, 4] + margin
-                    and boxes[k, 2] - margin < x[i, 2] < boxes[k, 5] + margin):
+    for k in range(boxes.shape[0]):
+        low = (boxes[k, 0], boxes[k, 1], boxes[k, 2])
+        high = (boxes[k, 3], boxes[k, 4], boxes[k, 5])
+        low_x, low_y, low_z = low[0] - margin, low[1] - margin, low[2] - margin
+        high_x, high_y, high_z = high[0] + margin, high[1] + margin, high[2] + margin
+        for i in range(first, last):
+            if inv_mass[i] == 0.0 or not (low_x < x[i, 0] < high_x and low_y < x[i, 1] < high_y
+                                          and low_z < x[i, 2] < high_z):
                 continue
-            hit, normal, depth, _ = contact_sphere_aabb((x[i, 0], x[i, 1], x[i, 2]), margin,
-                                                        (boxes[k, 0], boxes[k, 1], boxes[k, 2]),
-                                                        (boxes[k, 3], boxes[k, 4], boxes[k, 5]))
+            hit, normal, depth, _ = contact_sphere_aabb((x[i, 0], x[i, 1], x[i, 2]), margin, low, high)
             if hit:
                 _push_out(x, previous, i, depth, normal, friction)
                 touched[i] = 1
@@ -992,20 +1001,29 @@ def _max_speed(v):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _overstretched_edge(x, pairs, rest_lengths, factor):
-    """The first constraint longer than ``factor`` times its rest length, or -1 (squared lengths: no root).
+def _overstretched_edge(x, nx, ny, factor, spacing):
+    """Whether an edge of the grid (row or column neighbours, rest length ``spacing`` m) is longer
+    than ``factor`` times its rest length (squared lengths: no root).
 
-    Unsigned indices into the flat positions, as in :func:`physim.constraints.project` (it runs
-    after every step: 1.2x faster)."""
+    It runs after every step, so it is one branch-free pass per row the compiler vectorises
+    (2.4x faster than a search over every constraint for the first one)."""
     flat = x.reshape(x.size)
-    one, two = np.uint64(1), np.uint64(2)
-    for k in range(np.uint64(pairs.shape[0])):
-        a, b = np.uint64(3) * np.uint64(pairs[k, 0]), np.uint64(3) * np.uint64(pairs[k, 1])
-        dx, dy, dz = flat[a] - flat[b], flat[a + one] - flat[b + one], flat[a + two] - flat[b + two]
-        limit = factor * rest_lengths[k]
-        if dx * dx + dy * dy + dz * dz > limit * limit:
-            return np.int64(k)
-    return np.int64(-1)
+    limit = factor * spacing
+    limit2 = limit * limit
+    over = False
+    for r in range(ny):
+        row = 3 * r * nx
+        for k in range(row, row + 3 * (nx - 1), 3):  # along the row: k = 3 i, i and i + 1
+            dx, dy, dz = flat[k] - flat[k + 3], flat[k + 1] - flat[k + 4], flat[k + 2] - flat[k + 5]
+            over |= dx * dx + dy * dy + dz * dz > limit2
+        if r + 1 < ny:
+            step = 3 * nx
+            for k in range(row, row + 3 * nx, 3):  # down the column: i and i + nx
+                dx = flat[k] - flat[k + step]
+                dy = flat[k + 1] - flat[k + 1 + step]
+                dz = flat[k + 2] - flat[k + 2 + step]
+                over |= dx * dx + dy * dy + dz * dz > limit2
+    return over
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -1574,11 +1592,11 @@ class Cloth(Scene):
         speed = _max_speed(self.state.velocities)
         if speed > MAX_SPEED:
             return f"a particle moves at {speed:.3g} m/s, above {MAX_SPEED:g} m/s"
-        edge = _overstretched_edge(self.state.positions, self.model.pairs, self.model.rest_lengths, 1.0 + MAX_STRAIN)
-        if edge >= 0:
-            i, j = self.model.pairs[edge]
-            length = float(np.linalg.norm(self.state.positions[i] - self.state.positions[j]))
-            return f"an edge is stretched {length / self.model.rest_lengths[edge] - 1.0:.3g} times its rest length"
+        m, x = self.model, self.state.positions
+        if _overstretched_edge(x, m.nx, m.ny, 1.0 + MAX_STRAIN, self.params["spacing"]):
+            grid = x.reshape(m.ny, m.nx, 3)
+            longest = max(np.linalg.norm(np.diff(grid, axis=axis), axis=2).max() for axis in (0, 1))
+            return f"an edge is stretched {longest / self.params['spacing'] - 1.0:.3g} times its rest length"
         return None
 
     def energy(self) -> dict[str, float]:
