@@ -134,8 +134,9 @@ MAX_STABILIZATION = 16
 #: is left to the substeps instead of a serial pass over the whole pile every step.
 STABILIZATION_VISITS = 4
 #: Below this many awake particles a step runs on one thread: a parallel launch costs more
-#: than the work.  Results do not depend on the thread count either way.
-PARALLEL_THRESHOLD = 1000
+#: than the work.  Results do not depend on the thread count either way.  (The 2000 pour, ~500
+#: awake, at 2 threads on a quiet machine: 1.85 ms per step from 200 on, 2.35 ms at 1000.)
+PARALLEL_THRESHOLD = 200
 #: Sleeping ("pbd", as Box2D's): a particle slower than SLEEP_SPEED radii per second for
 #: SLEEP_SECONDS falls asleep (0.01 m/s, a kinetic energy of 6.5e-5 J at the default radius and
 #: density): it stops moving and acts as an immovable particle until a moving particle comes
