@@ -332,7 +332,7 @@ class Workspace:
     mobility : (N,) float64
         Relative inverse mass of each particle in the current substep (``_count_contacts``).
     depths : (N,) float64
-        Deepest particle overlap of each particle in the last Jacobi pass (m).
+        Deepest particle overlap of each awake particle at the end of the substeps (m, ``_stabilize``).
     members : (N,) int64
         The particles taking part in the post-stabilisation.
     awake : (N,) int64, awake_count : (1,) int64
@@ -635,18 +635,18 @@ def _rebuild_neighbours(state: GranularState, workspace: Workspace) -> None:
 @numba.njit(cache=True, inline="always")
 def _near_obstacle(k, x, y, z, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
     """Cheap reject: False when the particle certainly does not touch obstacle ``k``."""
-    if k == _CONTAINER:
-        return (x - radius <= box_min[0] or x + radius >= box_max[0] or y - radius <= box_min[1]
-                or y + radius >= box_max[1] or z - radius <= box_min[2] or z + radius >= box_max[2])
+    if k == _CONTAINER:  # | and & instead of or / and: one unpredictable branch, not six
+        return ((x - radius <= box_min[0]) | (x + radius >= box_max[0]) | (y - radius <= box_min[1])
+                | (y + radius >= box_max[1]) | (z - radius <= box_min[2]) | (z + radius >= box_max[2]))
     if k == _EMITTER:
         dx, dy, dz = x - emitter_center[0], y - emitter_center[1], z - emitter_center[2]
         reach = emitter_radius + radius
         return dx * dx + dy * dy + dz * dz < reach * reach
     c = 7 * (k - 1)  # the capsule's row (ax, ay, az, bx, by, bz, radius) in the flat tuple
     reach = capsules[c + 6] + radius  # the capsule's bounding box grown by the particle radius
-    return (min(capsules[c], capsules[c + 3]) - reach < x < max(capsules[c], capsules[c + 3]) + reach
-            and min(capsules[c + 1], capsules[c + 4]) - reach < y < max(capsules[c + 1], capsules[c + 4]) + reach
-            and min(capsules[c + 2], capsules[c + 5]) - reach < z < max(capsules[c + 2], capsules[c + 5]) + reach)
+    return ((min(capsules[c], capsules[c + 3]) - reach < x) & (x < max(capsules[c], capsules[c + 3]) + reach)
+            & (min(capsules[c + 1], capsules[c + 4]) - reach < y) & (y < max(capsules[c + 1], capsules[c + 4]) + reach)
+            & (min(capsules[c + 2], capsules[c + 5]) - reach < z) & (z < max(capsules[c + 2], capsules[c + 5]) + reach))
 
 
 @numba.njit(cache=True, inline="always")
@@ -819,7 +819,7 @@ def _pair_contact(x, xi, j, radius, diameter2):
 
 @numba.njit(parallel=True, cache=True)
 def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
-             anchors, anchor_slots, mobility, radius, static_friction, depths, box_min, box_max, capsules,
+             anchors, anchor_slots, mobility, radius, static_friction, box_min, box_max, capsules,
              emitter_center, emitter_radius, inv_h, update_velocities):
     """One Jacobi pass from ``x`` into ``x_next``: each particle gathers its share of every
     overlap plus static friction, then is projected out of every obstacle exactly, with static
@@ -835,9 +835,8 @@ def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts,
     columns collapsed after 1.5 s that way) but measured from the anchor stays a fixed small
     offset, like the resting overlap of the normal direction.  A particle on fewer than
     HOLDING_SUPPORTS supports has no particle friction (``UNHELD``).  Obstacle contacts are
-    exact per pass, so they cancel the substep's tangential displacement.  ``depths`` gets each
-    particle's deepest particle overlap in ``x`` (m); with ``update_velocities`` also
-    v = (x_next - x_previous) / h."""
+    exact per pass, so they cancel the substep's tangential displacement.  With
+    ``update_velocities`` also v = (x_next - x_previous) / h."""
     diameter2 = 4.0 * radius * radius
     for k in prange(count):
         i = awake[k]
@@ -845,14 +844,12 @@ def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts,
         mobility_i = mobility[i]
         sx = sy = sz = 0.0
         found = 0
-        deepest = 0.0
         for slot in range(neighbour_counts[i]):
             j = neighbours[i, slot]
             hit, normal, depth = _pair_contact(x, xi, j, radius, diameter2)
             if not hit:
                 continue
             nx, ny, nz = normal
-            deepest = max(deepest, depth)
             lam = pair_lambda[i, slot] + depth
             pair_lambda[i, slot] = lam
             share = mobility_i / (mobility_i + mobility[j])
@@ -901,7 +898,6 @@ def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts,
             if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
                 px, py, pz = px - tx, py - ty, pz - tz
         x_next[i, 0], x_next[i, 1], x_next[i, 2] = px, py, pz
-        depths[i] = deepest
         if update_velocities:
             v[i, 0] = (px - previous[i, 0]) * inv_h
             v[i, 1] = (py - previous[i, 1]) * inv_h
@@ -1176,8 +1172,8 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
         source, target = x, x_next
         for iteration in range(iterations):
             _project(source, target, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda,
-                     obstacle_lambda, anchors, anchor_slots, mobility, radius, static_friction, depths, box_min,
-                     box_max, capsules, emitter_center, emitter_radius, 1.0 / h, iteration == iterations - 1)
+                     obstacle_lambda, anchors, anchor_slots, mobility, radius, static_friction, box_min, box_max,
+                     capsules, emitter_center, emitter_radius, 1.0 / h, iteration == iterations - 1)
             source, target = target, source
         if iterations % 2 == 1:
             _copy_rows(x_next, x, awake, count)
