@@ -60,8 +60,9 @@ def main(argv: list[str] | None = None) -> int:
         env["PHYSIM_BENCH_QUICK"] = "1"
     failures = []
     for threads in args.threads:
+        name = f"threads{threads}" + (f"-{args.part}" if args.part else "") + ".json"
         command = [sys.executable, "-m", "pytest", "bench/", "--benchmark-only", "-p", "no:cacheprovider",
-                   "-o", "addopts=", "-q", "-s", f"--benchmark-json={results / (f'threads{threads}' + (f'-{args.part}' if args.part else '') + '.json')}"]
+                   "-o", "addopts=", "-q", "-s", f"--benchmark-json={results / name}"]
         if args.k:
             command += ["-k", args.k]
         if run(command, {**env, "NUMBA_NUM_THREADS": str(threads)}) != 0:

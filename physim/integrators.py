@@ -243,8 +243,8 @@ def symplectic_euler_uniform(x: np.ndarray, v: np.ndarray, acceleration: np.ndar
     c : array
         :func:`coefficients` for the step, in the dtype of x.
     """
-    kernel = _symplectic_euler_uniform_parallel if x.shape[0] >= PARALLEL_THRESHOLD else _symplectic_euler_uniform_serial
-    kernel(x, v, acceleration, c)
+    parallel = x.shape[0] >= PARALLEL_THRESHOLD
+    (_symplectic_euler_uniform_parallel if parallel else _symplectic_euler_uniform_serial)(x, v, acceleration, c)
 
 
 def _run(step, accel, args, x, v, t0, c, n_steps, work, count):

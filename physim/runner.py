@@ -44,7 +44,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--resume", type=Path, help="continue from this checkpoint")
     parser.add_argument("--checkpoint-every", type=float, default=0.0, metavar="SECONDS",
                         help="also write --out every SECONDS of simulated time (0: only at the end)")
-    parser.add_argument("--export-obj", type=Path, metavar="DIR", help="write each step's meshes as DIR/frame_NNNNNN.obj")
+    parser.add_argument("--export-obj", type=Path, metavar="DIR",
+                        help="write each step's meshes as DIR/frame_NNNNNN.obj")
     parser.add_argument("--progress", action="store_true", help="show a progress bar on stderr")
     parser.set_defaults(handler=run_command)
 

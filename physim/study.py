@@ -5,9 +5,9 @@ Both functions run the real kernels (:mod:`physim.integrators`) on the problems 
 
 *Error* is the phase-space distance to the exact solution at the end time,
 ``sqrt(|x - x_exact|^2 + tau^2 |v - v_exact|^2)`` with ``tau = period / (2 pi)`` so both terms are
-lengths (m; rad for the pendulum, whose state is an angle).  Velocity must be part of it: symplectic Euler's positions are second-order
-accurate (it is velocity Verlet shifted by half a kick, v -> v + h/2 a(x)); only its velocities
-show its first order.
+lengths (m; rad for the pendulum, whose state is an angle).  Velocity must be part of it:
+symplectic Euler's positions are second-order accurate (it is velocity Verlet shifted by half a
+kick, v -> v + h/2 a(x)); only its velocities show its first order.
 
 *Stable* means the energy does not grow: an undamped oscillator is run for ``steps`` steps
 and the largest energy in the last ``window`` steps is compared with the largest in the first

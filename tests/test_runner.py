@@ -100,6 +100,7 @@ def test_cloth_run_exports_one_obj_per_step(tmp_path):
     assert result.returncode == 0, result.stderr
     files = sorted(frames.glob("frame_*.obj"))
     assert [f.name for f in files] == ["frame_000001.obj", "frame_000002.obj", "frame_000003.obj"]
-    first, last = ([line for line in f.read_text().splitlines() if line.startswith("v ")] for f in (files[0], files[-1]))
+    first, last = ([line for line in f.read_text().splitlines() if line.startswith("v ")]
+                   for f in (files[0], files[-1]))
     assert len(first) == len(last) == 24  # one vertex per cloth particle
     assert first != last  # the cloth moved between the frames

@@ -26,7 +26,8 @@ def test_cradle_soak(seconds):
     run(cradle, seconds)
     assert abs(cradle.energy()["total"] - start) <= 1e-3 * start  # e = 1: energy kept
     model = cradle.model
-    pivots = np.column_stack([model.pivots, np.full(len(model.pivots), model.pivot_height), np.zeros(len(model.pivots))])
+    count = len(model.pivots)
+    pivots = np.column_stack([model.pivots, np.full(count, model.pivot_height), np.zeros(count)])
     rods = np.linalg.norm(cradle.positions - pivots, axis=1)
     np.testing.assert_allclose(rods, model.length, rtol=1e-12)  # rods never stretch
     gaps = np.diff(cradle.positions[:, 0])

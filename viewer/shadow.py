@@ -10,8 +10,9 @@ what the DrawList holds along the light onto the ground plane and bins it into a
     shadow        = 0.6 * (1 - exp(-coverage))                      (saturates, never black)
 
 Spheres add pi r^2, a mesh vertex its share of the mesh area, a capsule samples along its axis;
-items wider than a cell spread over a disc of samples, so a shadow has its caster's size.  A 1-2-1 blur and the texture's linear filtering make the edge soft.  The ground shader
-multiplies its colour by ``1 - shadow``.
+items wider than a cell spread over a disc of samples, so a shadow has its caster's size.  A 1-2-1
+blur and the texture's linear filtering make the edge soft.  The ground shader multiplies its
+colour by ``1 - shadow``.
 """
 
 from __future__ import annotations
