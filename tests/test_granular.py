@@ -17,6 +17,7 @@ import pytest
 from physim import ConfigError, SimulationDiverged
 from physim.grid import pairs
 from physim.scenes import Granular
+from physim.scenes.granular import Workspace
 
 from _threads import output_with_threads
 
@@ -305,6 +306,7 @@ def test_save_load_step_is_bitwise_continuous(tmp_path, options):
         loaded.step(DT)
     assert loaded.state_digest() == scene.state_digest()
     assert loaded.steps == scene.steps and loaded.time == scene.time
+    assert loaded.workspace.neighbours.shape[1] <= max(Workspace.CAPACITY, int(loaded.workspace.neighbour_counts.max()))
 
 
 def test_neighbour_rows_are_the_pairs_within_the_cutoff_at_the_rebuild_positions():
@@ -323,6 +325,9 @@ def test_neighbour_rows_are_the_pairs_within_the_cutoff_at_the_rebuild_positions
         for i in np.flatnonzero(scene.state.asleep[:n] == 0):
             expected = set(np.flatnonzero((distances[i] < 2.0 * r + skin) & (np.arange(n) != i)).tolist())
             assert set(workspace.neighbours[i, :workspace.neighbour_counts[i]].tolist()) == expected
+        # the rows are as wide as the densest row needs, not one column per particle (a row
+        # scanned at a new particle's parking place once listed every parked particle)
+        assert workspace.neighbours.shape[1] <= max(Workspace.CAPACITY, int(workspace.neighbour_counts[:n].max()))
 
 
 def test_emitter_rate_change_takes_effect_next_step():

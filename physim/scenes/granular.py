@@ -422,12 +422,15 @@ def _emitter_direction(index, slots, seed):
 
 
 @numba.njit(cache=True)
-def _emit(positions, velocities, active, debt, rate, dt, radius, mass, center, emitter_radius,
+def _emit(positions, velocities, reference, active, debt, rate, dt, radius, mass, center, emitter_radius,
           speed, slots, seed, gravity, potential_offset, budget):
     """Emit ``rate * dt`` particles (plus any debt) at the emitter; return how many.
 
     A new particle waits while one of the last ``slots`` emitted particles is closer than
-    (2 + GAP) r to its spawn point, so the emitter never creates overlaps.
+    (2 + GAP) r to its spawn point, so the emitter never creates overlaps.  Its rebuild
+    position (``reference``) is its spawn point, not the parking place: a list built at the
+    parking place would list every parked particle (and widened the rows to N - 1); its first
+    refresh gives it its row (``_mark_movers``).
     """
     n = positions.shape[0]
     debt[0] = min(debt[0] + rate * dt, float(slots))  # a blocked emitter does not store a burst
@@ -443,6 +446,7 @@ def _emit(positions, velocities, active, debt, rate, dt, radius, mass, center, e
             if ex * ex + ey * ey + ez * ez < clearance2:
                 return emitted
         positions[q, 0], positions[q, 1], positions[q, 2] = px, py, pz
+        reference[q, 0], reference[q, 1], reference[q, 2] = px, py, pz
         velocities[q, 0], velocities[q, 1], velocities[q, 2] = speed * dx, speed * dy, speed * dz
         budget[0] += mass * (0.5 * speed * speed + potential_offset
                              - (gravity[0] * px + gravity[1] * py + gravity[2] * pz))
@@ -570,7 +574,8 @@ def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, n
     moved = 0
     for k in range(count):
         i = awake[k]
-        if _skin_travel(i, x, v, reference, h) <= half_skin:
+        # an awake particle without a row of this epoch was just emitted: a mover too
+        if listed[i] == epoch and _skin_travel(i, x, v, reference, h) <= half_skin:
             continue
         movers[moved] = i
         moved += 1
@@ -1529,7 +1534,7 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
             f"substep dt/substeps = {h:.3g} s exceeds the DEM critical time step dt_crit = pi sqrt(m/k) "
             f"= {model.critical_dt:.3g} s (m = {model.mass:.3g} kg, k = {model.stiffness:.3g} N/m); "
             f"use substeps >= {math.ceil(dt / model.critical_dt)}")
-    emitted = _emit(state.positions, state.velocities, state.active, state.emitter_debt,
+    emitted = _emit(state.positions, state.velocities, state.reference_positions, state.active, state.emitter_debt,
                     float(state.emitter_rate[0]), dt, model.radius, model.mass, model.emitter_center,
                     model.emitter_radius, model.emitter_speed, model.emitter_slots, model.seed,
                     model.gravity, model.potential_offset, state.energy_budget)
