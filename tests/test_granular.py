@@ -55,7 +55,8 @@ def deepest_penetrations(x: np.ndarray, r: float) -> dict[str, float]:
         cylinders = max(cylinders, (CYLINDER_RADIUS + r - distance).max())
     emitter = (EMITTER_RADIUS + r - np.linalg.norm(x - EMITTER, axis=1)).max()
     touching = pairs(x, 2.0 * r)
-    particles = (2.0 * r - np.linalg.norm(x[touching[:, 0]] - x[touching[:, 1]], axis=1)).max() if len(touching) else 0.0
+    gaps = np.linalg.norm(x[touching[:, 0]] - x[touching[:, 1]], axis=1)
+    particles = (2.0 * r - gaps).max() if len(touching) else 0.0
     return {"walls": float(walls), "cylinders": float(cylinders), "emitter": float(emitter),
             "particles": float(particles)}
 

@@ -1001,7 +1001,7 @@ def _max_speed(v):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _overstretched_edge(x, nx, ny, factor, spacing):
+def _has_overstretched_edge(x, nx, ny, factor, spacing):
     """Whether an edge of the grid (row or column neighbours, rest length ``spacing`` m) is longer
     than ``factor`` times its rest length (squared lengths: no root).
 
@@ -1593,7 +1593,7 @@ class Cloth(Scene):
         if speed > MAX_SPEED:
             return f"a particle moves at {speed:.3g} m/s, above {MAX_SPEED:g} m/s"
         m, x = self.model, self.state.positions
-        if _overstretched_edge(x, m.nx, m.ny, 1.0 + MAX_STRAIN, self.params["spacing"]):
+        if _has_overstretched_edge(x, m.nx, m.ny, 1.0 + MAX_STRAIN, self.params["spacing"]):
             grid = x.reshape(m.ny, m.nx, 3)
             longest = max(np.linalg.norm(np.diff(grid, axis=axis), axis=2).max() for axis in (0, 1))
             return f"an edge is stretched {longest / self.params['spacing'] - 1.0:.3g} times its rest length"

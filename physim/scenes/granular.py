@@ -563,9 +563,9 @@ def _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch, c
 @numba.njit(cache=True)
 def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, neighbours, counts, listed, epoch):
     """First half of a refresh: every awake particle that may move past skin/2 this substep
-    (``_needs_rebuild``'s test) becomes a mover: its rebuild position becomes the middle of its
-    path x .. x + h v, ``touched`` marks it 2 and the rows its old (valid) row lists 1.  Returns
-    the movers.
+    (``_needs_rebuild``'s test), or has no row of the current list (one just emitted), becomes a
+    mover: its rebuild position becomes the middle of its path x .. x + h v, ``touched`` marks it
+    2 and the rows its old (valid) row lists 1.  Returns the movers.
 
     The middle, not x: the path then stays within h |v| / 2 of it, inside skin/2 up to
     skin / h (12 m/s at the defaults; the fall from the emitter reaches 8.4 m/s), where from x
@@ -574,13 +574,13 @@ def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, n
     moved = 0
     for k in range(count):
         i = awake[k]
-        # an awake particle without a row of this epoch was just emitted: a mover too
-        if listed[i] == epoch and _skin_travel(i, x, v, reference, h) <= half_skin:
+        listed_now = listed[i] == epoch
+        if listed_now and _skin_travel(i, x, v, reference, h) <= half_skin:
             continue
         movers[moved] = i
         moved += 1
         touched[i] = 2
-        if listed[i] == epoch:
+        if listed_now:
             _touch_row(i, neighbours, counts, touched)
         for axis in range(3):
             reference[i, axis] = x[i, axis] + 0.5 * h * v[i, axis]
@@ -1149,8 +1149,9 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
     needs a new neighbour list (``fits[0]`` = 0 when it needs wider rows).
 
     Each substep first wakes the sleeping particles a moving one may touch (``_wake``; not
-    needed while none sleeps).  The Jacobi passes alternate between ``x`` and ``x_next`` (the velocity pass writes ``v_next``,
-    which the next prediction reads); the results always end in ``x`` and ``v``.
+    needed while none sleeps).  The Jacobi passes alternate between ``x`` and ``x_next`` (the
+    velocity pass writes ``v_next``, which the next prediction reads); the results always end in
+    ``x`` and ``v``.
     """
     g = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
     up = (-gravity[0] / g, -gravity[1] / g, -gravity[2] / g) if g > 0.0 else (0.0, 0.0, 0.0)
