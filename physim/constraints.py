@@ -159,7 +159,10 @@ def build(pairs, rest_lengths, compliance, n_particles: int) -> DistanceConstrai
     if not np.all(np.isfinite(alpha)) or np.any(alpha < 0.0):
         raise ConfigError("compliance must be finite and >= 0 (m/N)")
     colours = colour(pairs, n_particles)
-    order = np.argsort(colours, kind="stable")
+    # within a colour by the lower particle index: the constraints of a colour are independent, so
+    # their order leaves the result the same, and in index order each part of a colour split
+    # between threads works on its own stretch of the particles (no cache lines move between cores)
+    order = np.lexsort((pairs.min(axis=1), colours))
     counts = np.bincount(colours, minlength=1)
     colour_starts = np.zeros(counts.shape[0] + 1, dtype=np.int64)
     np.cumsum(counts, out=colour_starts[1:])

@@ -389,6 +389,46 @@ def test_same_bits_with_one_and_two_threads_self_collision_on():
     assert digests[0] == digests[1] and len(digests[0]) == 64
 
 
+FLAG_SCRIPT = """
+from physim.scenes import Cloth
+flag = Cloth(nx=40, ny=40, spacing=0.1, pole_height=5.0, self_collision=False)
+for _ in range(90):
+    flag.step(1.0 / 60.0)
+print(flag.state_digest())
+"""
+
+
+def test_default_flag_gives_the_same_bits_for_one_two_and_three_threads():
+    # the 40x40 flag's frame shares its phases between the threads (physim.workshare); three
+    # threads on two cores also make workers wait for cores, stall and finish frames alone
+    digests = [output_with_threads(FLAG_SCRIPT, threads).strip() for threads in (1, 2, 3)]
+    assert digests[0] == digests[1] == digests[2] and len(digests[0]) == 64
+
+
+class _Alternating:
+    """Run every second frame on one worker, the others on all threads."""
+
+    def __init__(self):
+        self.frames = 0
+
+    def parts(self, threads):
+        self.frames += 1
+        return 1 if self.frames % 2 else threads
+
+    def record(self, seconds):
+        pass
+
+
+def test_the_flag_gives_the_same_bits_when_frames_switch_between_one_worker_and_all():
+    assert numba.get_num_threads() >= 2  # else every frame runs on one worker
+    flags = [Cloth(nx=24, ny=24, spacing=0.1, pole_height=3.0) for _ in range(2)]
+    object.__setattr__(flags[1].model, "workers", _Alternating())
+    for _ in range(40):
+        for flag in flags:
+            flag.step(FRAME)
+    assert flags[0].state_digest() == flags[1].state_digest()
+
+
 # with contacts and wind the state is written as rows every substep, without them only at the end
 @pytest.mark.parametrize("substeps, contacts", [(16, True), (15, False)])
 def test_fused_symplectic_springs_frame_gives_the_bits_of_the_generic_integrator_path(substeps, contacts):

@@ -41,6 +41,7 @@ distance two particles can close meanwhile, and grow rather than drop a neighbou
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,7 +49,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from .. import _validate, constraints, integrators
+from .. import _validate, constraints, integrators, workshare
 from ..draw import Boxes, Capsules, DrawList, Mesh, Spheres
 from ..collide import contact_sphere_aabb, contact_sphere_capsule, contact_sphere_sphere
 from ..errors import ConfigError
@@ -116,7 +117,9 @@ def grid_topology(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]
                             for kind, group in enumerate(groups)])
     a, b = index[:-1, :-1].ravel(), index[:-1, 1:].ravel()
     c, d = index[1:, :-1].ravel(), index[1:, 1:].ravel()
-    triangles = np.concatenate([np.stack([a, c, b], axis=1), np.stack([b, c, d], axis=1)]).reshape(-1, 3)
+    # the two triangles of a cell one after the other, cells in row order: a range of triangles is
+    # then a band of rows (what one worker of the xpbd frame takes)
+    triangles = np.stack([np.stack([a, c, b], axis=1), np.stack([b, c, d], axis=1)], axis=1).reshape(-1, 3)
     return pairs, kinds, np.ascontiguousarray(triangles)
 
 
@@ -604,40 +607,135 @@ def _velocities_range(start, end, x, v, previous, inv_mass, inverse_h):
             v[i, 2] = (x[i, 2] - previous[i, 2]) * inverse_h
 
 
-@numba.njit(cache=True, error_model="numpy", parallel=True)
-def _predict(x, v, previous, forces, inv_mass, gravity, h, decay, speed_limit, touched, chunks):
-    n = x.shape[0]
-    if chunks > 1:
-        for chunk in prange(chunks):
-            start, end = _chunk(0, n, chunk, chunks)
-            _predict_range(start, end, x, v, previous, forces, inv_mass, gravity, h, decay, speed_limit, touched)
-    else:
-        _predict_range(0, n, x, v, previous, forces, inv_mass, gravity, h, decay, speed_limit, touched)
-
-
-@numba.njit(cache=True, error_model="numpy", parallel=True)
-def _finish(x, v, previous, inv_mass, inverse_h, margin, friction, ground, ground_height, spheres, capsules,
-            boxes, touched, chunks):
+@numba.njit(cache=True, error_model="numpy")
+def _finish_range(start, end, x, v, previous, inv_mass, inverse_h, margin, friction, ground, ground_height,
+                  spheres, capsules, boxes, touched):
     """Collide with the static shapes, then take the velocities from the substep displacement."""
-    n = x.shape[0]
-    if chunks > 1:
-        for chunk in prange(chunks):
-            start, end = _chunk(0, n, chunk, chunks)
-            _collide_range(start, end, x, previous, inv_mass, margin, friction, ground, ground_height,
-                           spheres, capsules, boxes, touched)
-            _velocities_range(start, end, x, v, previous, inv_mass, inverse_h)
-    else:
-        _collide_range(0, n, x, previous, inv_mass, margin, friction, ground, ground_height, spheres,
-                       capsules, boxes, touched)
-        _velocities_range(0, n, x, v, previous, inv_mass, inverse_h)
+    _collide_range(start, end, x, previous, inv_mass, margin, friction, ground, ground_height, spheres, capsules,
+                   boxes, touched)
+    _velocities_range(start, end, x, v, previous, inv_mass, inverse_h)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _take(counters, phase, worker, turn, parts):
+    """The part a worker tries on its ``turn``-th try in ``phase`` (its own first), or -1 if taken."""
+    part = (worker + turn) % parts
+    return part if workshare.claim(counters, phase, part, parts) else -1
 
 
 @numba.njit(cache=True, error_model="numpy")
-def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, chunks,
+def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass, gravity,
+                 pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts, chain_rest_lengths,
+                 chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths, triangles,
+                 vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
+                 self_collision, neighbours, counts, thickness, self_friction, margin, friction, ground,
+                 ground_height, spheres, capsules, boxes, previous, triangle_forces, vertex_forces, corrections,
+                 touched):
+    """Worker ``worker`` of ``parts`` of :func:`xpbd_frame`: all its phases, in order."""
+    inverse_h = 1.0 / h
+    inverse_h2 = inverse_h * inverse_h
+    aero = air[0] > 0.0
+    n = x.shape[0]
+    n_triangles = triangles.shape[0]
+    phase = 0
+    for step in range(substeps):
+        if worker > 0 and workshare.stalled(counters):
+            break  # worker 0 finishes the frame alone: threads are waiting for cores
+        refresh = aero and step % WIND_REFRESH == 0
+        if refresh:
+            wx, wy, wz = gusty_wind(wind, clock[0] + step * h, air, gust_ratios, gust_weights, gust_phases)
+            for turn in range(parts):
+                part = _take(counters, phase, worker, turn, parts)
+                if part >= 0:
+                    low, high = _chunk(0, n_triangles, part, parts)
+                    _triangle_forces_range(low, high, x, v, triangles, wx, wy, wz, air, triangle_forces)
+                    workshare.finish(counters, phase, parts)
+            workshare.wait(counters, phase, parts)
+            phase += 1
+            for turn in range(parts):
+                part = _take(counters, phase, worker, turn, parts)
+                if part >= 0:
+                    low, high = _chunk(0, n, part, parts)
+                    _gather_wind_range(low, high, triangle_forces, vertex_triangle_start, vertex_triangles,
+                                       vertex_forces)
+                    workshare.finish(counters, phase, parts)
+            workshare.wait(counters, phase, parts)
+            phase += 1
+        if step == 0 or refresh:  # else the previous substep's last phase predicted
+            for turn in range(parts):
+                part = _take(counters, phase, worker, turn, parts)
+                if part >= 0:
+                    low, high = _chunk(0, n, part, parts)
+                    _predict_range(low, high, x, v, previous, vertex_forces, inv_mass, gravity, h, decay,
+                                   speed_limit, touched)
+                    workshare.finish(counters, phase, parts)
+            workshare.wait(counters, phase, parts)
+            phase += 1
+        for c in range(colour_starts.shape[0] - 1):
+            for turn in range(parts):
+                part = _take(counters, phase, worker, turn, parts)
+                if part >= 0:
+                    low, high = _chunk(colour_starts[c], colour_starts[c + 1], part, parts)
+                    constraints._project_range(low, high, x, pairs, rest_lengths, shares)
+                    workshare.finish(counters, phase, parts)
+            workshare.wait(counters, phase, parts)
+            phase += 1
+        for b in range(chain_batch_starts.shape[0] - 1):
+            for turn in range(parts):
+                part = _take(counters, phase, worker, turn, parts)
+                if part >= 0:
+                    low, high = _chunk(chain_batch_starts[b], chain_batch_starts[b + 1], part, parts)
+                    constraints._solve_chain_range(low, high, x, inv_mass, chain_particles, chain_starts,
+                                                   chain_rest_lengths, chain_compliance, inverse_h2,
+                                                   chain_scratch)
+                    workshare.finish(counters, phase, parts)
+            workshare.wait(counters, phase, parts)
+            phase += 1
+        if self_collision:
+            for turn in range(parts):
+                part = _take(counters, phase, worker, turn, parts)
+                if part >= 0:
+                    low, high = _chunk(0, n, part, parts)
+                    constraints._tether_range(low, high, x, anchors, anchor_lengths)
+                    workshare.finish(counters, phase, parts)
+            workshare.wait(counters, phase, parts)
+            phase += 1
+            for turn in range(parts):
+                part = _take(counters, phase, worker, turn, parts)
+                if part >= 0:
+                    low, high = _chunk(0, n, part, parts)
+                    _separate_range(low, high, x, previous, inv_mass, neighbours, counts, thickness,
+                                    self_friction, corrections)
+                    workshare.finish(counters, phase, parts)
+            workshare.wait(counters, phase, parts)
+            phase += 1
+        # each particle alone: tethers (or the self-collision corrections), the static shapes,
+        # the velocity, and the next substep's prediction if its forces are held
+        predict_next = step + 1 < substeps and not (aero and (step + 1) % WIND_REFRESH == 0)
+        for turn in range(parts):
+            part = _take(counters, phase, worker, turn, parts)
+            if part >= 0:
+                low, high = _chunk(0, n, part, parts)
+                if self_collision:
+                    _apply_range(low, high, x, corrections, touched)
+                else:
+                    constraints._tether_range(low, high, x, anchors, anchor_lengths)
+                _finish_range(low, high, x, v, previous, inv_mass, inverse_h, margin, friction, ground,
+                              ground_height, spheres, capsules, boxes, touched)
+                if predict_next:
+                    _predict_range(low, high, x, v, previous, vertex_forces, inv_mass, gravity, h, decay,
+                                   speed_limit, touched)
+                workshare.finish(counters, phase, parts)
+        workshare.wait(counters, phase, parts)
+        phase += 1
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters,
                inv_mass, gravity, pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts,
-               chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths,
-               triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
-               self_collision, neighbours, counts, thickness, self_friction,
+               chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors,
+               anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights,
+               gust_phases, self_collision, neighbours, counts, thickness, self_friction,
                margin, friction, ground, ground_height, spheres, capsules, boxes,
                previous, triangle_forces, vertex_forces, corrections, touched):
     """Advance positions ``x`` and velocities ``v`` (N, 3) by ``substeps`` XPBD substeps of ``h`` s.
@@ -647,25 +745,43 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, chunks,
     :func:`physim.constraints.weights` for h.  The wind forces are computed on every
     WIND_REFRESH-th substep of the call and held in between.  The last five arrays are scratch
     (``vertex_forces`` must be zero when the air density is).
+
+    The frame is one parallel region of ``parts`` workers (:mod:`physim.workshare`; ``counters``
+    at least :func:`frame_phases` * (parts + 1) + 1 int64, its last element counting stalls, after
+    which worker 0 finishes alone), or with ``parts`` 1 a plain call.  Every phase (the wind's two
+    passes, predict, each colour, each chain batch, tethers, self-collision, the static shapes and
+    the velocities) is split into ``parts`` ranges of items that write disjoint data, so the
+    result is bitwise the same for any ``parts``.  Most ranges follow the particle order, rows of
+    the grid, so each worker keeps mostly to its own rows (the columns cross them).  The
+    per-particle end of a substep and the next substep's prediction share a phase unless the
+    wind is refreshed in between.
     """
-    inverse_h = 1.0 / h
-    inverse_h2 = inverse_h * inverse_h
-    aero = air[0] > 0.0
-    for step in range(substeps):
-        if aero and step % WIND_REFRESH == 0:
-            wind_forces(x, v, clock[0] + step * h, wind, air, gust_ratios, gust_weights, gust_phases, triangles,
-                        vertex_triangle_start, vertex_triangles, triangle_forces, vertex_forces, chunks)
-        _predict(x, v, previous, vertex_forces, inv_mass, gravity, h, decay, speed_limit, touched, chunks)
-        constraints.project(x, pairs, rest_lengths, shares, colour_starts, chunks)
-        constraints.solve_chains(x, inv_mass, chain_particles, chain_starts, chain_rest_lengths, chain_compliance,
-                                 chain_batch_starts, inverse_h2, chain_scratch, chunks)
-        constraints.solve_tethers(x, anchors, anchor_lengths, chunks)
-        if self_collision:
-            separate(x, previous, inv_mass, neighbours, counts, thickness, self_friction, corrections, touched,
-                     chunks)
-        _finish(x, v, previous, inv_mass, inverse_h, margin, friction, ground, ground_height, spheres,
-                capsules, boxes, touched, chunks)
+    for k in range(counters.shape[0]):  # a loop: ``counters[:] = 0`` would start a parallel region
+        counters[k] = 0
+    if parts > 1:
+        for worker in prange(parts):
+            _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass,
+                         gravity, pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts,
+                         chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors,
+                         anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios,
+                         gust_weights, gust_phases, self_collision, neighbours, counts, thickness, self_friction,
+                         margin, friction, ground, ground_height, spheres, capsules, boxes, previous,
+                         triangle_forces, vertex_forces, corrections, touched)
+    else:  # no parallel region: its threads need not wake
+        _xpbd_worker(0, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass, gravity,
+                     pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts, chain_rest_lengths,
+                     chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths, triangles,
+                     vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
+                     self_collision, neighbours, counts, thickness, self_friction, margin, friction, ground,
+                     ground_height, spheres, capsules, boxes, previous, triangle_forces, vertex_forces, corrections,
+                     touched)
     clock[0] += substeps * h
+
+
+def frame_phases(substeps: int, colours: int, batches: int, self_collision: bool) -> int:
+    """An upper bound on the phases of one :func:`xpbd_frame` call of ``substeps`` substeps."""
+    per_substep = 2 + colours + batches + (2 if self_collision else 0)
+    return substeps * per_substep + 2 * (-(-substeps // WIND_REFRESH))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1109,6 +1225,10 @@ class ClothModel:
     spring_states, force_rows : ndarrays (2, 6, N), (threads, 4, 3, nx)
         The springs model's scratch: the state as columns, and each parallel part's ring of
         three rows of force totals plus a row of spring forces (see :func:`_family_row`).
+    counters : ndarray int64
+        xpbd: the work-sharing counters of :func:`xpbd_frame` for up to NUMBA_NUM_THREADS workers.
+    workers : physim.workshare.WorkerCount
+        xpbd: runs :func:`xpbd_frame` on one worker or on all threads, whichever is faster here.
     """
 
     nx: int
@@ -1159,6 +1279,8 @@ class ClothModel:
     corrections: np.ndarray
     spring_states: np.ndarray
     force_rows: np.ndarray
+    counters: np.ndarray
+    workers: workshare.WorkerCount
     normals: np.ndarray
     neighbour_lists: NeighbourLists
     touched: np.ndarray
@@ -1279,6 +1401,10 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         shares=np.zeros((m, 2)), shares_substep=np.zeros(1), corrections=np.zeros((n, 3)),
         spring_states=np.zeros((2, 6, n) if springs else (2, 6, 0)),
         force_rows=np.zeros((numba.config.NUMBA_NUM_THREADS, 4, 3, nx)),
+        counters=np.zeros(frame_phases(p["substeps"], built.colour_starts.shape[0] - 1, chains.batch_starts.shape[0] - 1,
+                                       p["self_collision"]) * (numba.config.NUMBA_NUM_THREADS + 1) + 1
+                          if p["model"] == "xpbd" else 0, dtype=np.int64),
+        workers=workshare.WorkerCount(),
         normals=np.zeros((n, 3)),
         neighbour_lists=NeighbourLists(n, p["thickness"]),
         touched=np.zeros(n, dtype=np.uint8),
@@ -1315,12 +1441,14 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
         # neighbours are searched every NEIGHBOUR_REFRESH substeps within a few thicknesses
         speed_limit = SPEED_LIMIT_FRACTION * model.thickness / h if model.self_collision else 0.0
         block = NEIGHBOUR_REFRESH if model.self_collision else model.substeps
+        parts = model.workers.parts(numba.get_num_threads())
+        start = time.perf_counter()
         for first in range(0, model.substeps, block):
             substeps = min(block, model.substeps - first)
             if model.self_collision:
                 lists.find(state.positions, _search_radius(model, state, substeps * h, speed_limit), chunks)
             xpbd_frame(state.positions, state.velocities, state.wind, state.clock, h, substeps,
-                       math.exp(-model.linear_damping * h), speed_limit, chunks,
+                       math.exp(-model.linear_damping * h), speed_limit, parts, model.counters,
                        model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.shares,
                        model.colour_starts, chains.particles, chains.starts, chains.rest_lengths,
                        chains.compliance, chains.batch_starts, model.chain_scratch, model.anchors,
@@ -1332,6 +1460,7 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
                        model.spheres, model.capsules, model.boxes,
                        model.previous, model.triangle_forces, model.vertex_forces, model.corrections,
                        model.touched)
+        model.workers.record(time.perf_counter() - start)
         return
     if model.self_collision:
         lists.find(state.positions, _search_radius(model, state, dt, math.inf), chunks)

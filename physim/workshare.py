@@ -1,0 +1,167 @@
+"""Work sharing inside one parallel region: phases split into parts that threads claim.
+
+A Numba ``prange`` loop costs ~1.8 us to start on 2 threads here, and the cloth's frame has ~100
+dependent phases (colours, chain batches, per-particle passes): one parallel loop per phase
+spends more on starting threads than the phases save.  Instead one loop over ``parts`` workers
+runs the whole frame, and in every phase each worker claims parts with an atomic counter::
+
+    for worker in prange(parts):
+        for each phase p:
+            for j in range(parts):
+                part = (worker + j) % parts          # its own part first, then the others
+                if claim(counters, p, part, parts):
+                    ... work on part of the phase ...
+                    finish(counters, p, parts)
+            wait(counters, p, parts)                  # every part of phase p is done
+
+A worker waits only for parts another worker has claimed and is working on; a part nobody has
+claimed yet it takes itself.  So the region cannot deadlock when a thread starts late or never
+(one thread runs every part in turn), and since the parts of a phase write disjoint data the
+result is bitwise the same whoever runs which part.  ``counters`` (phases * (parts + 1) + 1,)
+int64 must be zero when the region starts; its last element counts stalls.  The atomics are LLVM's (``atomicrmw add`` with sequential
+consistency, and an acquire load): the finish publishes a part's writes to the worker that sees
+the count, and the compiler cannot hoist the load out of the waiting loop.  A worker that has
+waited SPINS_BEFORE_YIELD loops counts a stall and yields its core on every further loop; a
+region that has stalled lets worker 0 finish alone (the others stop claiming, :func:`stalled`).
+
+Sharing work this finely pays only while every worker has a core the moment it is needed.  On a
+machine with more busy threads than cores, or on a virtual machine whose host is busy (this one,
+at times), a worker may be off its core for milliseconds: the cloth's 1/60 s frame then took
+12-20 ms instead of 0.5 ms.  :class:`WorkerCount` therefore times the region's calls and runs
+them on one worker or on all, whichever ran faster lately; the result is the same either way.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import deque
+
+import numba
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
+
+#: Waiting loops (~20 to 100 us; a phase on a quiet machine waits well under 1 us) after which a
+#: wait counts as a stall: the worker waited for is not running, because more threads than cores
+#: are busy.  The waiting worker then gives its core away on every further loop.
+SPINS_BEFORE_YIELD = 20000
+
+
+@intrinsic
+def _fetch_add(typingctx, array, index, value):
+    """``array[index] += value`` atomically; returns the value before (int64 arrays)."""
+    signature = types.int64(array, types.intp, types.int64)
+
+    def codegen(context, builder, sig, args):
+        pointer = _pointer(context, builder, sig.args[0], args[0], args[1])
+        return builder.atomic_rmw("add", pointer, args[2], "seq_cst")
+
+    return signature, codegen
+
+
+@intrinsic
+def _load_acquire(typingctx, array, index):
+    """``array[index]`` read with acquire ordering (int64 arrays)."""
+    signature = types.int64(array, types.intp)
+
+    def codegen(context, builder, sig, args):
+        return builder.load_atomic(_pointer(context, builder, sig.args[0], args[0], args[1]), "acquire", 8)
+
+    return signature, codegen
+
+
+@intrinsic
+def _yield_core(typingctx):
+    """POSIX ``sched_yield()``: let another thread run on this core."""
+    signature = types.int32()
+
+    def codegen(context, builder, sig, args):
+        function = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(32), []), "sched_yield")
+        return builder.call(function, [])
+
+    return signature, codegen
+
+
+def _pointer(context, builder, array_type, array, index):
+    structure = context.make_array(array_type)(context, builder, array)
+    return cgutils.get_item_pointer(context, builder, array_type, structure, [index])
+
+
+@numba.njit(cache=True, inline="always")
+def stalled(counters):
+    """True once a wait of this region has stalled (the last counter counts stalls)."""
+    return _load_acquire(counters, counters.shape[0] - 1) > 0
+
+
+@numba.njit(cache=True, inline="always")
+def claim(counters, phase, part, parts):
+    """True for the one caller that takes ``part`` of ``phase`` (of ``parts`` parts)."""
+    return _fetch_add(counters, phase * (parts + 1) + part, 1) == 0
+
+
+@numba.njit(cache=True, inline="always")
+def finish(counters, phase, parts):
+    """Count one claimed part of ``phase`` as done (after its writes)."""
+    _fetch_add(counters, phase * (parts + 1) + parts, 1)
+
+
+@numba.njit(cache=True, inline="always")
+def wait(counters, phase, parts):
+    """Return once all ``parts`` parts of ``phase`` are done; count a stall (:func:`stalled`)."""
+    done = phase * (parts + 1) + parts
+    spins = 0
+    while _load_acquire(counters, done) < parts:
+        spins += 1
+        if spins == SPINS_BEFORE_YIELD:
+            _fetch_add(counters, counters.shape[0] - 1, 1)
+        if spins >= SPINS_BEFORE_YIELD:
+            _yield_core()
+
+
+
+class WorkerCount:
+    """Run a work-sharing region on one worker or on all threads, whichever ran faster lately.
+
+    Each choice keeps its last WINDOW timings; the faster median wins, an untimed choice is tried
+    first.  Every ``interval`` calls the other choice is timed once more (a probe): the interval
+    starts at PROBE_INTERVAL calls whenever the faster choice changes and doubles, up to
+    MAX_PROBE_INTERVAL, while probes lose.
+    """
+
+    WINDOW = 5
+    PROBE_INTERVAL = 30
+    MAX_PROBE_INTERVAL = 1920
+
+    def __init__(self) -> None:
+        self._recent = (deque(maxlen=self.WINDOW), deque(maxlen=self.WINDOW))  # one worker, all threads
+        self._calls = 0
+        self._interval = self.PROBE_INTERVAL
+        self._choice = 1
+        self._probe = False
+        self._last_best = 1
+
+    def _best(self) -> int:
+        estimates = [statistics.median(r) if len(r) == self.WINDOW else 0.0 for r in self._recent]
+        return int(estimates[1] <= estimates[0])
+
+    def parts(self, threads: int) -> int:
+        """The workers for the next call with ``threads`` threads available."""
+        if threads == 1:
+            self._choice, self._probe = 0, False
+            return 1
+        best = self._best()
+        if best != self._last_best:
+            self._last_best, self._calls, self._interval = best, 0, self.PROBE_INTERVAL
+        self._calls += 1
+        self._probe = self._calls >= self._interval
+        if self._probe:
+            self._calls = 0
+        self._choice = 1 - best if self._probe else best
+        return threads if self._choice else 1
+
+    def record(self, seconds: float) -> None:
+        """The wall time (s) of the call just made with :meth:`parts`' answer."""
+        self._recent[self._choice].append(seconds)
+        if self._probe:
+            lost = self._best() != self._choice
+            self._interval = min(2 * self._interval, self.MAX_PROBE_INTERVAL) if lost else self.PROBE_INTERVAL
