@@ -625,7 +625,7 @@ def _take(counters, phase, worker, turn, parts):
 
 @numba.njit(cache=True, error_model="numpy")
 def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass, gravity,
-                 pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts, chain_rest_lengths,
+                 pairs, rest_lengths, shares, group_starts, chain_particles, chain_starts, chain_rest_lengths,
                  chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths, triangles,
                  vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
                  self_collision, neighbours, counts, thickness, self_friction, margin, friction, ground,
@@ -671,12 +671,15 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
                     workshare.finish(counters, phase, parts)
             workshare.wait(counters, phase, parts)
             phase += 1
-        for c in range(colour_starts.shape[0] - 1):
+        # shear and bend: every band of rows at once, each one serial pass, then the seams between bands
+        bands = group_starts.shape[0] // 2
+        for first_group, groups in ((0, bands), (bands, bands - 1)):
             for turn in range(parts):
                 part = _take(counters, phase, worker, turn, parts)
                 if part >= 0:
-                    low, high = _chunk(colour_starts[c], colour_starts[c + 1], part, parts)
-                    constraints._project_range(low, high, x, pairs, rest_lengths, shares)
+                    low, high = _chunk(first_group, first_group + groups, part, parts)
+                    constraints._project_range(group_starts[low], group_starts[high], x, pairs, rest_lengths,
+                                               shares)
                     workshare.finish(counters, phase, parts)
             workshare.wait(counters, phase, parts)
             phase += 1
@@ -732,7 +735,7 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters,
-               inv_mass, gravity, pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts,
+               inv_mass, gravity, pairs, rest_lengths, shares, group_starts, chain_particles, chain_starts,
                chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors,
                anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights,
                gust_phases, self_collision, neighbours, counts, thickness, self_friction,
@@ -761,7 +764,7 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counte
     if parts > 1:
         for worker in prange(parts):
             _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass,
-                         gravity, pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts,
+                         gravity, pairs, rest_lengths, shares, group_starts, chain_particles, chain_starts,
                          chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors,
                          anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios,
                          gust_weights, gust_phases, self_collision, neighbours, counts, thickness, self_friction,
@@ -769,7 +772,7 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counte
                          triangle_forces, vertex_forces, corrections, touched)
     else:  # no parallel region: its threads need not wake
         _xpbd_worker(0, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass, gravity,
-                     pairs, rest_lengths, shares, colour_starts, chain_particles, chain_starts, chain_rest_lengths,
+                     pairs, rest_lengths, shares, group_starts, chain_particles, chain_starts, chain_rest_lengths,
                      chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths, triangles,
                      vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
                      self_collision, neighbours, counts, thickness, self_friction, margin, friction, ground,
@@ -778,9 +781,9 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counte
     clock[0] += substeps * h
 
 
-def frame_phases(substeps: int, colours: int, batches: int, self_collision: bool) -> int:
+def frame_phases(substeps: int, batches: int, self_collision: bool) -> int:
     """An upper bound on the phases of one :func:`xpbd_frame` call of ``substeps`` substeps."""
-    per_substep = 2 + colours + batches + (2 if self_collision else 0)
+    per_substep = 4 + batches + (2 if self_collision else 0)
     return substeps * per_substep + 2 * (-(-substeps // WIND_REFRESH))
 
 
@@ -1169,10 +1172,13 @@ class ClothModel:
         Particle masses (kg) and inverse masses (1/kg, 0 pinned).
     rest_positions : ndarray (N, 3)
         Initial positions (m).
-    pairs, rest_lengths, compliance, colour_starts : arrays
+    pairs, rest_lengths, compliance : arrays
         Distance constraints (:class:`physim.constraints.DistanceConstraints`).  xpbd: the shear
-        and bend constraints sorted by colour, then the stretch constraints (outside every colour:
-        they are solved as ``chains``); springs: all of them sorted by particle.
+        and bend constraints in the groups of :func:`_band_groups`, then the stretch constraints
+        (solved as ``chains``); springs: all of them sorted by particle.
+    group_starts : ndarray (G+1,) int64
+        xpbd: shear and bend group g is ``pairs[group_starts[g]:group_starts[g+1]]``: first the
+        bands of rows, then the seams between them (springs: one group).
     chains : physim.constraints.Chains
         xpbd: the stretch constraints as the rows of the grid (one batch) and its columns (the
         other), each chain solved at once; springs: none.
@@ -1239,7 +1245,7 @@ class ClothModel:
     pairs: np.ndarray
     rest_lengths: np.ndarray
     compliance: np.ndarray
-    colour_starts: np.ndarray
+    group_starts: np.ndarray
     chains: constraints.Chains
     chain_scratch: np.ndarray
     kinds: np.ndarray
@@ -1317,6 +1323,30 @@ class ClothState:
     count: np.ndarray
 
 
+def _band_groups(coloured: constraints.DistanceConstraints, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+    """Order the coloured shear and bend constraints by groups the xpbd frame solves in parallel.
+
+    The rows split into ``bands`` bands (2 per 32 rows, at least 2 from 4 rows on: a number that
+    depends on the grid only, so the bits do not depend on the thread count).  A constraint
+    between two rows of one band belongs to the band; one that crosses from a band into the next
+    (shear and bend reach one and two rows) to the seam between them.  Bands share no particle,
+    nor do seams (the bands are thicker than four rows), so the bands run at once, each one
+    serial Gauss-Seidel pass colour by colour, then the seams: two phases of the frame instead of
+    one per colour, and each worker works in its own rows.
+
+    Returns the order (into ``coloured``'s constraints) and the group starts (2 bands - 1 groups).
+    """
+    bands = 1 if ny < 4 else 2 * max(1, ny // 32)
+    colour = np.repeat(np.arange(coloured.n_colours), np.diff(coloured.colour_starts))
+    band = (coloured.pairs // nx) * bands // ny
+    low, high = band.min(axis=1), band.max(axis=1)
+    group = np.where(low == high, low, bands + low)
+    grouping = np.lexsort((coloured.pairs.min(axis=1), colour, group))
+    group_starts = np.zeros(2 * bands, dtype=np.int64)
+    np.cumsum(np.bincount(group, minlength=2 * bands - 1), out=group_starts[1:])
+    return grouping, group_starts
+
+
 def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
     """The model and initial state for validated :class:`Cloth` parameters (see there)."""
     p = params
@@ -1350,14 +1380,14 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         chains = constraints.chains(rows_and_columns, positions,
                                     [[p["compliance"][0]] * len(batch) for batch in rows_and_columns])
         coloured = constraints.build(pairs[~stretch], rest[~stretch], alpha[~stretch], n)
-        order = np.concatenate([np.flatnonzero(~stretch)[coloured.order], np.flatnonzero(stretch)])
-        built = constraints.DistanceConstraints(pairs[order], rest[order], alpha[order], coloured.colour_starts,
-                                                order)
+        grouping, group_starts = _band_groups(coloured, nx, ny)
+        order = np.concatenate([np.flatnonzero(~stretch)[coloured.order[grouping]], np.flatnonzero(stretch)])
     else:
         chains = constraints.chains([], positions)
-        built = constraints.build(pairs, rest, alpha, n)
+        order = constraints.build(pairs, rest, alpha, n).order
+        group_starts = np.array([0, pairs.shape[0]], dtype=np.int64)
     springs = p["model"] == "springs"
-    kinds = kinds[built.order].astype(np.int8)
+    kinds = kinds[order].astype(np.int8)
     triangle_start, vertex_triangles = _vertex_triangles(triangles, n)
     anchors, anchor_lengths = constraints.tethers(positions, inv_mass)
     rng = np.random.default_rng(p["seed"])
@@ -1376,11 +1406,11 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
 
     model_name = p["model"]
     integrator = integrators.get(p["integrator"])
-    m = built.pairs.shape[0]
+    m = pairs.shape[0]
     model = ClothModel(
         nx=nx, ny=ny, mass=mass, inv_mass=inv_mass, rest_positions=positions.copy(),
-        pairs=built.pairs, rest_lengths=built.rest_lengths, compliance=built.compliance,
-        colour_starts=built.colour_starts, chains=chains, chain_scratch=chains.scratch(), kinds=kinds,
+        pairs=np.ascontiguousarray(pairs[order]), rest_lengths=rest[order], compliance=alpha[order],
+        group_starts=group_starts, chains=chains, chain_scratch=chains.scratch(), kinds=kinds,
         anchors=anchors, anchor_lengths=anchor_lengths,
         stiffness=np.asarray(p["stiffness"], dtype=np.float64), damping=np.asarray(p["damping"], dtype=np.float64),
         family_rest=family_rest_lengths(spacing),
@@ -1401,7 +1431,7 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         shares=np.zeros((m, 2)), shares_substep=np.zeros(1), corrections=np.zeros((n, 3)),
         spring_states=np.zeros((2, 6, n) if springs else (2, 6, 0)),
         force_rows=np.zeros((numba.config.NUMBA_NUM_THREADS, 4, 3, nx)),
-        counters=np.zeros(frame_phases(p["substeps"], built.colour_starts.shape[0] - 1, chains.batch_starts.shape[0] - 1,
+        counters=np.zeros(frame_phases(p["substeps"], chains.batch_starts.shape[0] - 1,
                                        p["self_collision"]) * (numba.config.NUMBA_NUM_THREADS + 1) + 1
                           if p["model"] == "xpbd" else 0, dtype=np.int64),
         workers=workshare.WorkerCount(),
@@ -1450,7 +1480,7 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
             xpbd_frame(state.positions, state.velocities, state.wind, state.clock, h, substeps,
                        math.exp(-model.linear_damping * h), speed_limit, parts, model.counters,
                        model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.shares,
-                       model.colour_starts, chains.particles, chains.starts, chains.rest_lengths,
+                       model.group_starts, chains.particles, chains.starts, chains.rest_lengths,
                        chains.compliance, chains.batch_starts, model.chain_scratch, model.anchors,
                        model.anchor_lengths, model.triangles,
                        model.vertex_triangle_start, model.vertex_triangles,
