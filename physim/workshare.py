@@ -17,12 +17,11 @@ runs the whole frame, and in every phase each worker claims parts with an atomic
 A worker waits only for parts another worker has claimed and is working on; a part nobody has
 claimed yet it takes itself.  So the region cannot deadlock when a thread starts late or never
 (one thread runs every part in turn), and since the parts of a phase write disjoint data the
-result is bitwise the same whoever runs which part.  ``counters`` (phases * (parts + 1) + 1,)
-int64 must be zero when the region starts; its last element counts stalls.  The atomics are LLVM's (``atomicrmw add`` with sequential
+result is bitwise the same whoever runs which part.  ``counters`` (phases * (parts + 1),) int64
+must be zero when the region starts.  The atomics are LLVM's (``atomicrmw add`` with sequential
 consistency, and an acquire load): the finish publishes a part's writes to the worker that sees
 the count, and the compiler cannot hoist the load out of the waiting loop.  A worker that has
-waited SPINS_BEFORE_YIELD loops counts a stall and yields its core on every further loop; a
-region that has stalled lets worker 0 finish alone (the others stop claiming, :func:`stalled`).
+waited SPINS_BEFORE_YIELD loops yields its core on every further loop.
 
 Sharing work this finely pays only while every worker has a core the moment it is needed.  On a
 machine with more busy threads than cores, or on a virtual machine whose host is busy (this one,
@@ -41,9 +40,9 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-#: Waiting loops (~20 to 100 us; a phase on a quiet machine waits well under 1 us) after which a
-#: wait counts as a stall: the worker waited for is not running, because more threads than cores
-#: are busy.  The waiting worker then gives its core away on every further loop.
+#: Waiting loops (~20 to 100 us; a short phase on a quiet machine waits well under 1 us) after
+#: which a waiting worker gives its core away on every further loop: the worker it waits for may
+#: be waiting for a core.
 SPINS_BEFORE_YIELD = 20000
 
 
@@ -88,12 +87,6 @@ def _pointer(context, builder, array_type, array, index):
 
 
 @numba.njit(cache=True, inline="always")
-def stalled(counters):
-    """True once a wait of this region has stalled (the last counter counts stalls)."""
-    return _load_acquire(counters, counters.shape[0] - 1) > 0
-
-
-@numba.njit(cache=True, inline="always")
 def claim(counters, phase, part, parts):
     """True for the one caller that takes ``part`` of ``phase`` (of ``parts`` parts)."""
     return _fetch_add(counters, phase * (parts + 1) + part, 1) == 0
@@ -107,13 +100,11 @@ def finish(counters, phase, parts):
 
 @numba.njit(cache=True, inline="always")
 def wait(counters, phase, parts):
-    """Return once all ``parts`` parts of ``phase`` are done; count a stall (:func:`stalled`)."""
+    """Return once all ``parts`` parts of ``phase`` are done."""
     done = phase * (parts + 1) + parts
     spins = 0
     while _load_acquire(counters, done) < parts:
         spins += 1
-        if spins == SPINS_BEFORE_YIELD:
-            _fetch_add(counters, counters.shape[0] - 1, 1)
         if spins >= SPINS_BEFORE_YIELD:
             _yield_core()
 

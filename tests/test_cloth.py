@@ -400,7 +400,7 @@ print(flag.state_digest())
 
 def test_default_flag_gives_the_same_bits_for_one_two_and_three_threads():
     # the 40x40 flag's frame shares its phases between the threads (physim.workshare); three
-    # threads on two cores also make workers wait for cores, stall and finish frames alone
+    # threads on two cores also make workers wait for cores
     digests = [output_with_threads(FLAG_SCRIPT, threads).strip() for threads in (1, 2, 3)]
     assert digests[0] == digests[1] == digests[2] and len(digests[0]) == 64
 

@@ -639,8 +639,6 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
     n_triangles = triangles.shape[0]
     phase = 0
     for step in range(substeps):
-        if worker > 0 and workshare.stalled(counters):
-            break  # worker 0 finishes the frame alone: threads are waiting for cores
         refresh = aero and step % WIND_REFRESH == 0
         if refresh:
             wx, wy, wz = gusty_wind(wind, clock[0] + step * h, air, gust_ratios, gust_weights, gust_phases)
@@ -750,8 +748,7 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counte
     (``vertex_forces`` must be zero when the air density is).
 
     The frame is one parallel region of ``parts`` workers (:mod:`physim.workshare`; ``counters``
-    at least :func:`frame_phases` * (parts + 1) + 1 int64, its last element counting stalls, after
-    which worker 0 finishes alone), or with ``parts`` 1 a plain call.  Every phase (the wind's two
+    at least :func:`frame_phases` * (parts + 1) int64), or with ``parts`` 1 a plain call.  Every phase (the wind's two
     passes, predict, each colour, each chain batch, tethers, self-collision, the static shapes and
     the velocities) is split into ``parts`` ranges of items that write disjoint data, so the
     result is bitwise the same for any ``parts``.  Most ranges follow the particle order, rows of
@@ -1432,7 +1429,7 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         spring_states=np.zeros((2, 6, n) if springs else (2, 6, 0)),
         force_rows=np.zeros((numba.config.NUMBA_NUM_THREADS, 4, 3, nx)),
         counters=np.zeros(frame_phases(p["substeps"], chains.batch_starts.shape[0] - 1,
-                                       p["self_collision"]) * (numba.config.NUMBA_NUM_THREADS + 1) + 1
+                                       p["self_collision"]) * (numba.config.NUMBA_NUM_THREADS + 1)
                           if p["model"] == "xpbd" else 0, dtype=np.int64),
         workers=workshare.WorkerCount(),
         normals=np.zeros((n, 3)),
