@@ -303,7 +303,7 @@ def _shift_slot(source, target, sorted_ids, sorted_positions, slot_of):
 
 
 @numba.njit(cache=True)
-def _move_dense(positions, ids, origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids, sorted_positions,
+def move_dense(positions, ids, origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids, sorted_positions,
                 slot_of):
     """Re-bin the particles ``ids`` of a dense grid at their new ``positions`` in place; returns
     how many are unusable (as ``_counting_sort``; the grid is then inconsistent).
@@ -538,20 +538,31 @@ class UniformGrid:
         UniformGrid
             ``self``, for chaining.
         """
-        if not self.dense:
-            raise ConfigError("update applies to dense grids only (a build sorts a hashed grid)")
         if positions.shape != (self.n_particles, 3) or not positions.flags.c_contiguous:
             raise ConfigError(f"positions must be the C-contiguous ({self.n_particles}, 3) array of the last "
                               f"build (got shape {positions.shape})")
-        if not self._slots_known:
-            inverse_permutation(self.sorted_ids, self._slot_of)
-            self._slots_known = True
-        bad = _move_dense(positions, ids, self.origin, self.inv_cell, self.dims, MAX_CELL_COORDINATE,
-                          self.cell_of, self.cell_start, self.sorted_ids, self.sorted_positions, self._slot_of)
+        bad = move_dense(positions, ids, *self.update_arrays)
         if bad:
             self._slots_known = False
             _raise_bad_positions(positions, self.origin, self.inv_cell)
         return self
+
+    @property
+    def update_arrays(self) -> tuple:
+        """What ``move_dense(positions, ids, *grid.update_arrays)`` takes: :meth:`update` inside a
+        kernel (dense grids), for kernels that refresh the grid themselves between their passes.
+
+        ``(origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids, sorted_positions,
+        slot_of)``.  ``move_dense`` returns nonzero for unusable positions; the grid is then
+        inconsistent and must be built again (:meth:`build` raises the ConfigError).
+        """
+        if not self.dense:
+            raise ConfigError("update applies to dense grids only (a build sorts a hashed grid)")
+        if not self._slots_known:
+            inverse_permutation(self.sorted_ids, self._slot_of)
+            self._slots_known = True
+        return (self.origin, self.inv_cell, self.dims, MAX_CELL_COORDINATE, self.cell_of, self.cell_start,
+                self.sorted_ids, self.sorted_positions, self._slot_of)
 
     def inverse_order(self, out: np.ndarray | None = None) -> np.ndarray:
         """The permutation undoing ``sorted_ids``: ``out[sorted_ids[k]] = k`` (N,) int64."""

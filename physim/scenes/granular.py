@@ -79,7 +79,7 @@ from ..collide import contact_sphere_capsule, contact_sphere_in_aabb, contact_sp
 from ..draw import Boxes, Capsules, DrawList, Spheres
 from ..errors import ConfigError
 from ..grid import (CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, threads_for, dense_cell,
-                    dense_neighbour_range)
+                    dense_neighbour_range, move_dense)
 from ..integrators import METHODS, fill_coefficients
 from .base import Scene
 
@@ -107,6 +107,9 @@ SKIN = 0.5
 #: on one thread, and a mover of a sparse stream costs only a few row scans (the 2000 pour, ~85
 #: movers in ~1200 awake per substep: 30 us per refresh against 270 us for a full scan).
 FULL_SCAN_MOVERS = 2
+#: ``Workspace.fits`` after a refresh inside the substeps (``_pbd_run``) that needs wider rows,
+#: or met a rebuild position the grid cannot hold (0: a woken row needs wider rows; 1: fits).
+WIDER_ROWS, UNUSABLE = -1, -2
 #: Gap (fraction of the radius) between a new particle and the emitter / its lattice neighbours.
 GAP = 0.1
 #: A step whose kinetic + gravitational energy exceeds this multiple of the energy the
@@ -348,6 +351,8 @@ class Workspace:
         The list matches ``state.reference_positions``.
     coefficients : (5,) float64
         The "dem" integrator's step coefficients of the substep (``fill_coefficients``).
+    bounds : (threads + 1,) int64
+        The parts of ``awake`` the threads of a pass take (``_balance``).
     """
 
     #: Initial candidates per particle; a dense pile has about 15 within (2 + SKIN) r.
@@ -383,6 +388,7 @@ class Workspace:
         self.touched = np.zeros(n, dtype=np.int64)
         self.built = False
         self.coefficients = np.zeros(5, dtype=np.float64)
+        self.bounds = np.zeros(numba.config.NUMBA_NUM_THREADS + 1, dtype=np.int64)
 
     def resize(self, capacity: int) -> None:
         """Make room for ``capacity`` candidates per particle (the list must be rebuilt)."""
@@ -691,24 +697,56 @@ def _obstacle_depths(x, n, radius, box_min, box_max, capsules, emitter_center, e
 # particle's arithmetic is the same for any thread count and any split of the loop.
 # ----------------------------------------------------------------------------------------------
 
+#: The work of a particle in a pass besides its candidates, in candidates (``_balance``).
+PARTICLE_WORK = 2
+
+
+@numba.njit(cache=True)
+def _balance(awake, count, neighbour_counts, bounds, parts):
+    """Split ``awake[:count]`` into ``parts`` (the threads) of about equal work; returns the
+    part bounds ``bounds[:parts + 1]`` (part p is ``awake[bounds[p]:bounds[p + 1]]``).
+
+    A pass over a particle costs about its candidates plus PARTICLE_WORK, and it varies: the
+    awake list ascends by id, and the older half of it (in the pile) has ~1.7x the candidates
+    and ~2x the contacts of the newer half (landing and falling), so prange's equal split kept
+    one thread busy ~64% of each pass.  Only the split changes: every particle's arithmetic,
+    and so every bit, is the same for any thread count.
+    """
+    total = 0
+    for k in range(count):
+        total += neighbour_counts[awake[k]] + PARTICLE_WORK
+    bounds[0] = 0
+    part = 1
+    done = 0
+    for k in range(count):
+        done += neighbour_counts[awake[k]] + PARTICLE_WORK
+        while part < parts and done * parts >= part * total:
+            bounds[part] = k + 1
+            part += 1
+    for rest in range(part, parts + 1):
+        bounds[rest] = count
+    return bounds[:parts + 1]
+
+
 @numba.njit(parallel=True, cache=True)
-def _predict(x, v, velocity_source, previous, pre_velocities, awake, count, neighbour_counts, pair_lambda,
+def _predict(x, v, velocity_source, previous, pre_velocities, awake, bounds, neighbour_counts, pair_lambda,
              obstacle_lambda, gravity, h):
     """v = v_source + h g; remember x and v; x += h v (symplectic Euler prediction); clear the
     lambdas (of the awake particles)."""
     capacity = pair_lambda.shape[1]
-    for k in prange(count):
-        i = awake[k]
-        for axis in range(3):
-            velocity = velocity_source[i, axis] + h * gravity[axis]
-            v[i, axis] = velocity
-            pre_velocities[i, axis] = velocity
-            previous[i, axis] = x[i, axis]
-            x[i, axis] += h * velocity
-        for slot in range(min(neighbour_counts[i], capacity)):
-            pair_lambda[i, slot] = 0.0
-        for o in range(N_OBSTACLES):
-            obstacle_lambda[i, o] = 0.0
+    for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
+        for k in range(bounds[part], bounds[part + 1]):
+            i = awake[k]
+            for axis in range(3):
+                velocity = velocity_source[i, axis] + h * gravity[axis]
+                v[i, axis] = velocity
+                pre_velocities[i, axis] = velocity
+                previous[i, axis] = x[i, axis]
+                x[i, axis] += h * velocity
+            for slot in range(min(neighbour_counts[i], capacity)):
+                pair_lambda[i, slot] = 0.0
+            for o in range(N_OBSTACLES):
+                obstacle_lambda[i, o] = 0.0
 
 
 @numba.njit(cache=True, inline="always")
@@ -766,7 +804,7 @@ def _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partner
 
 
 @numba.njit(parallel=True, cache=True)
-def _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anchor_partners, anchors,
+def _count_contacts(x, previous, awake, bounds, neighbours, neighbour_counts, anchor_partners, anchors,
                     anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules,
                     emitter_center, emitter_radius):
     """The mobility (relative inverse mass) of every particle at the predicted positions:
@@ -785,19 +823,20 @@ def _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anc
     ``_fall_asleep``).
     """
     diameter2 = 4.0 * radius * radius
-    for k in prange(count):
-        i = awake[k]
-        supports = 0
-        for o in range(N_OBSTACLES):
-            if _near_obstacle(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
-                              emitter_center, emitter_radius):
-                hit, _, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
-                                              capsules, emitter_center, emitter_radius)
-                supports += hit
-        contacts = _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partners, anchors,
-                                   anchor_slots, supports, gravity, diameter2)
-        lift = min(height_scale * (x[i, 0] * up[0] + x[i, 1] * up[1] + x[i, 2] * up[2]), 700.0)
-        mobility[i] = math.exp(lift) / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
+    for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
+        for k in range(bounds[part], bounds[part + 1]):
+            i = awake[k]
+            supports = 0
+            for o in range(N_OBSTACLES):
+                if _near_obstacle(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
+                                  emitter_center, emitter_radius):
+                    hit, _, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                                  capsules, emitter_center, emitter_radius)
+                    supports += hit
+            contacts = _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partners, anchors,
+                                       anchor_slots, supports, gravity, diameter2)
+            lift = min(height_scale * (x[i, 0] * up[0] + x[i, 1] * up[1] + x[i, 2] * up[2]), 700.0)
+            mobility[i] = math.exp(lift) / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
 
 
 @numba.njit(cache=True, inline="always")
@@ -823,7 +862,7 @@ def _pair_contact(x, xi, j, radius, diameter2):
 
 
 @numba.njit(parallel=True, cache=True)
-def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
+def _project(x, x_next, previous, v, awake, bounds, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
              anchors, anchor_slots, mobility, radius, static_friction, box_min, box_max, capsules,
              emitter_center, emitter_radius, inv_h, update_velocities):
     """One Jacobi pass from ``x`` into ``x_next``: each particle gathers its share of every
@@ -843,70 +882,71 @@ def _project(x, x_next, previous, v, awake, count, neighbours, neighbour_counts,
     exact per pass, so they cancel the substep's tangential displacement.  With
     ``update_velocities`` also v = (x_next - x_previous) / h."""
     diameter2 = 4.0 * radius * radius
-    for k in prange(count):
-        i = awake[k]
-        xi = (x[i, 0], x[i, 1], x[i, 2])
-        mobility_i = mobility[i]
-        sx = sy = sz = 0.0
-        found = 0
-        for slot in range(neighbour_counts[i]):
-            j = neighbours[i, slot]
-            hit, normal, depth = _pair_contact(x, xi, j, radius, diameter2)
-            if not hit:
-                continue
-            nx, ny, nz = normal
-            lam = pair_lambda[i, slot] + depth
-            pair_lambda[i, slot] = lam
-            share = mobility_i / (mobility_i + mobility[j])
-            sx += share * depth * nx
-            sy += share * depth * ny
-            sz += share * depth * nz
-            found += 1
-            # relative position from the anchor (or the start of the substep), tangential part
-            a = anchor_slots[i, slot]
-            if a == UNHELD:
-                continue
-            if a >= 0:
-                ux = (xi[0] - x[j, 0]) - anchors[i, a, 0]
-                uy = (xi[1] - x[j, 1]) - anchors[i, a, 1]
-                uz = (xi[2] - x[j, 2]) - anchors[i, a, 2]
-            else:
-                ux = (xi[0] - previous[i, 0]) - (x[j, 0] - previous[j, 0])
-                uy = (xi[1] - previous[i, 1]) - (x[j, 1] - previous[j, 1])
-                uz = (xi[2] - previous[i, 2]) - (x[j, 2] - previous[j, 2])
-            un = ux * nx + uy * ny + uz * nz
-            tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
-            if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
-                sx -= share * tx
-                sy -= share * ty
-                sz -= share * tz
-            elif a >= 0:  # slipping: restart from the substep's relative displacement
-                for axis in range(3):
-                    anchors[i, a, axis] = previous[i, axis] - previous[j, axis]
-        scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
-        px, py, pz = xi[0] + scale * sx, xi[1] + scale * sy, xi[2] + scale * sz
-        for o in range(N_OBSTACLES):
-            if not _near_obstacle(o, px, py, pz, radius, box_min, box_max, capsules, emitter_center,
-                                  emitter_radius):
-                continue
-            hit, normal, depth = _obstacle_contact(o, px, py, pz, radius, box_min, box_max, capsules,
-                                                   emitter_center, emitter_radius)
-            if not hit:
-                continue
-            nx, ny, nz = normal
-            px, py, pz = px + depth * nx, py + depth * ny, pz + depth * nz
-            lam = obstacle_lambda[i, o] + depth
-            obstacle_lambda[i, o] = lam
-            ux, uy, uz = px - previous[i, 0], py - previous[i, 1], pz - previous[i, 2]
-            un = ux * nx + uy * ny + uz * nz
-            tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
-            if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
-                px, py, pz = px - tx, py - ty, pz - tz
-        x_next[i, 0], x_next[i, 1], x_next[i, 2] = px, py, pz
-        if update_velocities:
-            v[i, 0] = (px - previous[i, 0]) * inv_h
-            v[i, 1] = (py - previous[i, 1]) * inv_h
-            v[i, 2] = (pz - previous[i, 2]) * inv_h
+    for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
+        for k in range(bounds[part], bounds[part + 1]):
+            i = awake[k]
+            xi = (x[i, 0], x[i, 1], x[i, 2])
+            mobility_i = mobility[i]
+            sx = sy = sz = 0.0
+            found = 0
+            for slot in range(neighbour_counts[i]):
+                j = neighbours[i, slot]
+                hit, normal, depth = _pair_contact(x, xi, j, radius, diameter2)
+                if not hit:
+                    continue
+                nx, ny, nz = normal
+                lam = pair_lambda[i, slot] + depth
+                pair_lambda[i, slot] = lam
+                share = mobility_i / (mobility_i + mobility[j])
+                sx += share * depth * nx
+                sy += share * depth * ny
+                sz += share * depth * nz
+                found += 1
+                # relative position from the anchor (or the start of the substep), tangential part
+                a = anchor_slots[i, slot]
+                if a == UNHELD:
+                    continue
+                if a >= 0:
+                    ux = (xi[0] - x[j, 0]) - anchors[i, a, 0]
+                    uy = (xi[1] - x[j, 1]) - anchors[i, a, 1]
+                    uz = (xi[2] - x[j, 2]) - anchors[i, a, 2]
+                else:
+                    ux = (xi[0] - previous[i, 0]) - (x[j, 0] - previous[j, 0])
+                    uy = (xi[1] - previous[i, 1]) - (x[j, 1] - previous[j, 1])
+                    uz = (xi[2] - previous[i, 2]) - (x[j, 2] - previous[j, 2])
+                un = ux * nx + uy * ny + uz * nz
+                tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
+                if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
+                    sx -= share * tx
+                    sy -= share * ty
+                    sz -= share * tz
+                elif a >= 0:  # slipping: restart from the substep's relative displacement
+                    for axis in range(3):
+                        anchors[i, a, axis] = previous[i, axis] - previous[j, axis]
+            scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
+            px, py, pz = xi[0] + scale * sx, xi[1] + scale * sy, xi[2] + scale * sz
+            for o in range(N_OBSTACLES):
+                if not _near_obstacle(o, px, py, pz, radius, box_min, box_max, capsules, emitter_center,
+                                      emitter_radius):
+                    continue
+                hit, normal, depth = _obstacle_contact(o, px, py, pz, radius, box_min, box_max, capsules,
+                                                       emitter_center, emitter_radius)
+                if not hit:
+                    continue
+                nx, ny, nz = normal
+                px, py, pz = px + depth * nx, py + depth * ny, pz + depth * nz
+                lam = obstacle_lambda[i, o] + depth
+                obstacle_lambda[i, o] = lam
+                ux, uy, uz = px - previous[i, 0], py - previous[i, 1], pz - previous[i, 2]
+                un = ux * nx + uy * ny + uz * nz
+                tx, ty, tz = ux - un * nx, uy - un * ny, uz - un * nz
+                if tx * tx + ty * ty + tz * tz < (static_friction * lam) ** 2:
+                    px, py, pz = px - tx, py - ty, pz - tz
+            x_next[i, 0], x_next[i, 1], x_next[i, 2] = px, py, pz
+            if update_velocities:
+                v[i, 0] = (px - previous[i, 0]) * inv_h
+                v[i, 1] = (py - previous[i, 1]) * inv_h
+                v[i, 2] = (pz - previous[i, 2]) * inv_h
 
 
 @numba.njit(cache=True, inline="always")
@@ -930,7 +970,7 @@ def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitu
 
 
 @numba.njit(parallel=True, cache=True)
-def _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, neighbour_counts, pair_lambda,
+def _solve_velocities(x, v, v_next, pre_velocities, awake, bounds, neighbours, neighbour_counts, pair_lambda,
                       obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed, box_min,
                       box_max, capsules, emitter_center, emitter_radius):
     """Jacobi velocity pass from ``v`` into ``v_next`` over the contacts active in this substep.
@@ -941,66 +981,68 @@ def _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, ne
     of a particle on fewer than HOLDING_SUPPORTS supports have no friction (``UNHELD``).
     """
     diameter2 = 4.0 * radius * radius
-    for k in prange(count):
-        i = awake[k]
-        xi = (x[i, 0], x[i, 1], x[i, 2])
-        mobility_i = mobility[i]
-        ax = ay = az = 0.0
-        found = 0
-        for slot in range(neighbour_counts[i]):
-            lam = pair_lambda[i, slot]
-            if lam <= 0.0:
-                continue
-            j = neighbours[i, slot]
-            _, normal, _ = _pair_contact(x, xi, j, radius, diameter2)
-            nx, ny, nz = normal
-            pre_normal = ((pre_velocities[i, 0] - pre_velocities[j, 0]) * nx
-                          + (pre_velocities[i, 1] - pre_velocities[j, 1]) * ny
-                          + (pre_velocities[i, 2] - pre_velocities[j, 2]) * nz)
-            dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
-                nx, ny, nz, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], pre_normal, lam, h,
-                restitution, 0.0 if anchor_slots[i, slot] == UNHELD else friction, rest_speed)
-            share = mobility_i / (mobility_i + mobility[j])
-            ax += share * (dnx + dfx)
-            ay += share * (dny + dfy)
-            az += share * (dnz + dfz)
-            found += 1
-        scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
-        wx, wy, wz = v[i, 0] + scale * ax, v[i, 1] + scale * ay, v[i, 2] + scale * az
-        for o in range(N_OBSTACLES):
-            lam = obstacle_lambda[i, o]
-            if lam <= 0.0:
-                continue
-            _, normal, _ = _obstacle_contact(o, xi[0], xi[1], xi[2], radius, box_min, box_max,
-                                             capsules, emitter_center, emitter_radius)
-            nx, ny, nz = normal
-            pre_normal = pre_velocities[i, 0] * nx + pre_velocities[i, 1] * ny + pre_velocities[i, 2] * nz
-            dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
-                nx, ny, nz, wx, wy, wz, pre_normal, lam, h, restitution, friction, rest_speed)
-            wx, wy, wz = wx + dnx + dfx, wy + dny + dfy, wz + dnz + dfz
-        v_next[i, 0], v_next[i, 1], v_next[i, 2] = wx, wy, wz
+    for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
+        for k in range(bounds[part], bounds[part + 1]):
+            i = awake[k]
+            xi = (x[i, 0], x[i, 1], x[i, 2])
+            mobility_i = mobility[i]
+            ax = ay = az = 0.0
+            found = 0
+            for slot in range(neighbour_counts[i]):
+                lam = pair_lambda[i, slot]
+                if lam <= 0.0:
+                    continue
+                j = neighbours[i, slot]
+                _, normal, _ = _pair_contact(x, xi, j, radius, diameter2)
+                nx, ny, nz = normal
+                pre_normal = ((pre_velocities[i, 0] - pre_velocities[j, 0]) * nx
+                              + (pre_velocities[i, 1] - pre_velocities[j, 1]) * ny
+                              + (pre_velocities[i, 2] - pre_velocities[j, 2]) * nz)
+                dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
+                    nx, ny, nz, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], pre_normal, lam, h,
+                    restitution, 0.0 if anchor_slots[i, slot] == UNHELD else friction, rest_speed)
+                share = mobility_i / (mobility_i + mobility[j])
+                ax += share * (dnx + dfx)
+                ay += share * (dny + dfy)
+                az += share * (dnz + dfz)
+                found += 1
+            scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
+            wx, wy, wz = v[i, 0] + scale * ax, v[i, 1] + scale * ay, v[i, 2] + scale * az
+            for o in range(N_OBSTACLES):
+                lam = obstacle_lambda[i, o]
+                if lam <= 0.0:
+                    continue
+                _, normal, _ = _obstacle_contact(o, xi[0], xi[1], xi[2], radius, box_min, box_max,
+                                                 capsules, emitter_center, emitter_radius)
+                nx, ny, nz = normal
+                pre_normal = pre_velocities[i, 0] * nx + pre_velocities[i, 1] * ny + pre_velocities[i, 2] * nz
+                dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
+                    nx, ny, nz, wx, wy, wz, pre_normal, lam, h, restitution, friction, rest_speed)
+                wx, wy, wz = wx + dnx + dfx, wy + dny + dfy, wz + dnz + dfz
+            v_next[i, 0], v_next[i, 1], v_next[i, 2] = wx, wy, wz
 
 
 @numba.njit(parallel=True, cache=True)
-def _rebound_positions(x, pre_velocities, awake, count, obstacle_lambda, radius, restitution, rest_speed, box_min,
+def _rebound_positions(x, pre_velocities, awake, bounds, obstacle_lambda, radius, restitution, rest_speed, box_min,
                        box_max, capsules, emitter_center, emitter_radius):
     """Move every particle that bounced off an obstacle in this substep by e lambda along the
     normal: where it would be had it hit at the exact time of impact and left at e times its
     speed (a particle arriving at speed u, lambda = u h - gap deep, is e lambda out at the end
     of the substep).  Without it the rebound loses up to e u h of height per bounce."""
-    for k in prange(count):
-        i = awake[k]
-        for o in range(N_OBSTACLES):
-            lam = obstacle_lambda[i, o]
-            if lam <= 0.0:
-                continue
-            _, normal, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
-                                             capsules, emitter_center, emitter_radius)
-            pre_normal = (pre_velocities[i, 0] * normal[0] + pre_velocities[i, 1] * normal[1]
-                          + pre_velocities[i, 2] * normal[2])
-            if -pre_normal > rest_speed:
-                for axis in range(3):
-                    x[i, axis] += restitution * lam * normal[axis]
+    for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
+        for k in range(bounds[part], bounds[part + 1]):
+            i = awake[k]
+            for o in range(N_OBSTACLES):
+                lam = obstacle_lambda[i, o]
+                if lam <= 0.0:
+                    continue
+                _, normal, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                                 capsules, emitter_center, emitter_radius)
+                pre_normal = (pre_velocities[i, 0] * normal[0] + pre_velocities[i, 1] * normal[1]
+                              + pre_velocities[i, 2] * normal[2])
+                if -pre_normal > rest_speed:
+                    for axis in range(3):
+                        x[i, axis] += restitution * lam * normal[axis]
 
 
 @numba.njit(cache=True)
@@ -1144,7 +1186,7 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
                   awake, awake_count, asleep, slow_seconds, listed, epoch, fits, cutoff2, origin, inv_cell, dims,
                   cell_start, sorted_ids, sorted_positions, gravity, radius, restitution, friction,
                   static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h, iterations, first,
-                  substeps, half_skin, fresh_list, sleep_speed2, sleepers):
+                  substeps, half_skin, fresh_list, sleep_speed2, sleepers, bounds, threads):
     """Run substeps ``first..substeps-1`` over the awake particles; return the first one that
     needs a new neighbour list (``fits[0]`` = 0 when it needs wider rows).
 
@@ -1170,47 +1212,99 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
             if pending:
                 _copy_rows(v_next, v, awake, count)
             return s
-        _predict(x, v, velocity, previous, pre_velocities, awake, count, neighbour_counts, pair_lambda,
+        parts = _balance(awake, count, neighbour_counts, bounds, threads)
+        _predict(x, v, velocity, previous, pre_velocities, awake, parts, neighbour_counts, pair_lambda,
                  obstacle_lambda, gravity, h)
-        _count_contacts(x, previous, awake, count, neighbours, neighbour_counts, anchor_partners, anchors,
+        _count_contacts(x, previous, awake, parts, neighbours, neighbour_counts, anchor_partners, anchors,
                         anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules,
                         emitter_center, emitter_radius)
         source, target = x, x_next
         for iteration in range(iterations):
-            _project(source, target, previous, v, awake, count, neighbours, neighbour_counts, pair_lambda,
+            _project(source, target, previous, v, awake, parts, neighbours, neighbour_counts, pair_lambda,
                      obstacle_lambda, anchors, anchor_slots, mobility, radius, static_friction, box_min, box_max,
                      capsules, emitter_center, emitter_radius, 1.0 / h, iteration == iterations - 1)
             source, target = target, source
         if iterations % 2 == 1:
             _copy_rows(x_next, x, awake, count)
-        _solve_velocities(x, v, v_next, pre_velocities, awake, count, neighbours, neighbour_counts, pair_lambda,
+        _solve_velocities(x, v, v_next, pre_velocities, awake, parts, neighbours, neighbour_counts, pair_lambda,
                           obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed,
                           box_min, box_max, capsules, emitter_center, emitter_radius)
         if restitution > 0.0:
-            _rebound_positions(x, pre_velocities, awake, count, obstacle_lambda, radius, restitution, rest_speed,
+            _rebound_positions(x, pre_velocities, awake, parts, obstacle_lambda, radius, restitution, rest_speed,
                                box_min, box_max, capsules, emitter_center, emitter_radius)
         pending = True
     count = awake_count[0]
     if pending:
         _copy_rows(v_next, v, awake, count)
     _stabilize(x, awake, count, asleep, depths, members, neighbours, neighbour_counts, mobility, radius, box_min,
-               box_max, capsules, emitter_center, emitter_radius)
+               box_max, capsules, emitter_center, emitter_radius, bounds, threads)
     return substeps
 
 
+@numba.njit(cache=True)
+def _pbd_run(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, members, obstacle_lambda,
+             neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors, anchor_slots, reference, awake,
+             awake_count, asleep, slow_seconds, listed, epoch, fits, movers, touched, n, cutoff2, origin,
+             inv_cell, dims, limit, cell_of, cell_start, sorted_ids, sorted_positions, slot_of, gravity, radius,
+             restitution, friction, static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h,
+             iterations, first, substeps, half_skin, fresh_list, sleep_speed2, bounds, threads):
+    """Run substeps ``first..substeps-1`` (``_pbd_substeps``), refreshing the neighbour list
+    in between as ``_refresh_neighbours`` does (the same rows, bitwise), without returning to
+    Python: in a pour the stream needs a refresh in every substep, and each return cost ~15 us
+    of call overhead.  Returns the substeps done; fewer than ``substeps`` with ``fits[0]`` =
+    0 (a woken row is wider than the list: rebuild), WIDER_ROWS (a refreshed row is: widen and
+    rescan every awake row) or UNUSABLE (a rebuild position the grid cannot hold).
+    """
+    capacity = neighbours.shape[1]
+    done = first
+    fresh = fresh_list
+    while True:
+        done = _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, members,
+                             obstacle_lambda, neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors,
+                             anchor_slots, reference, awake, awake_count, asleep, slow_seconds, listed, epoch[0],
+                             fits, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
+                             gravity, radius, restitution, friction, static_friction, box_min, box_max, capsules,
+                             emitter_center, emitter_radius, h, iterations, done, substeps, half_skin, fresh,
+                             sleep_speed2, awake_count[0] < n, bounds, threads)
+        if done == substeps or fits[0] == 0:
+            return done
+        count = awake_count[0]
+        moved = _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, neighbours,
+                             neighbour_counts, listed, epoch[0])
+        if move_dense(reference, movers[:moved], origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids,
+                      sorted_positions, slot_of):
+            fits[0] = UNUSABLE
+            return done
+        epoch[0] += 1
+        if moved * FULL_SCAN_MOVERS > count:  # a collapsing pile: the parallel scan of every row is cheaper
+            touched[:n] = 0
+            _scan_neighbours(n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
+                             neighbours, neighbour_counts, asleep, listed, epoch[0])
+            most = neighbour_counts[:n].max() if n else 0
+        else:
+            most = _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch[0], cutoff2, origin,
+                                 inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours,
+                                 neighbour_counts)
+        if most > capacity:
+            fits[0] = WIDER_ROWS
+            return done
+        fresh = True  # the first substep runs on it even if a particle is faster than skin/h
+
+
 @numba.njit(parallel=True, cache=True)
-def _pair_depths(x, awake, count, neighbours, neighbour_counts, radius, depths):
+def _pair_depths(x, awake, bounds, neighbours, neighbour_counts, radius, depths):
     """Deepest particle overlap of every awake particle (m, 0 if none) into ``depths``."""
     diameter2 = 4.0 * radius * radius
-    for k in prange(count):
-        i = awake[k]
-        xi = (x[i, 0], x[i, 1], x[i, 2])
-        deepest = 0.0
-        for slot in range(neighbour_counts[i]):
-            hit, _, depth = _pair_contact(x, xi, neighbours[i, slot], radius, diameter2)
-            if hit:
-                deepest = max(deepest, depth)
-        depths[i] = deepest
+    for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
+        for k in range(bounds[part], bounds[part + 1]):
+            i = awake[k]
+            xi = (x[i, 0], x[i, 1], x[i, 2])
+            deepest = 0.0
+            for slot in range(neighbour_counts[i]):
+                hit, _, depth = _pair_contact(x, xi, neighbours[i, slot], radius, diameter2)
+                if hit:
+                    deepest = max(deepest, depth)
+            depths[i] = deepest
 
 
 @numba.njit(cache=True, inline="always")
@@ -1228,7 +1322,7 @@ def _push_out_of_obstacles(x, i, radius, box_min, box_max, capsules, emitter_cen
 
 @numba.njit(cache=True)
 def _stabilize(x, awake, count, asleep, depths, members, neighbours, neighbour_counts, mobility, radius, box_min,
-               box_max, capsules, emitter_center, emitter_radius):
+               box_max, capsules, emitter_center, emitter_radius, bounds, threads):
     """Post-stabilisation (as Box2D's position correction): remove every particle overlap deeper
     than STABILIZATION_TOLERANCE r by position-only Gauss-Seidel passes, without friction
     (at most MAX_STABILIZATION passes, and no pass begun after the members visited add up to
@@ -1248,7 +1342,8 @@ def _stabilize(x, awake, count, asleep, depths, members, neighbours, neighbour_c
     the first pass that moves nothing, so every overlap is then verified to be at most the
     tolerance.
     """
-    _pair_depths(x, awake, count, neighbours, neighbour_counts, radius, depths)
+    parts = _balance(awake, count, neighbour_counts, bounds, threads)
+    _pair_depths(x, awake, parts, neighbours, neighbour_counts, radius, depths)
     tolerance = STABILIZATION_TOLERANCE * radius
     members_count = 0
     for k in range(count):
@@ -1550,17 +1645,25 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
         return
     half_skin = 0.5 * model.skin
     done = 0
+    fresh = False
     with threads_for(count, PARALLEL_THRESHOLD):  # few awake: one thread, see PARALLEL_THRESHOLD
         while done < model.substeps:
-            fresh = False
-            if not workspace.built or not workspace.fits[0]:
+            if not workspace.built or workspace.fits[0] == 0:
                 # after a load, or to widen the rows: the same list the uninterrupted run has
                 _rebuild_neighbours(state, workspace)
             if state.neighbours_valid[0] == 0:
                 _refresh_neighbours(model, state, workspace, h)
                 fresh = True  # the first substep runs on it even if a particle is faster than skin/h
             done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
-            if done < model.substeps and workspace.fits[0]:
+            fresh = False
+            if workspace.fits[0] == WIDER_ROWS:  # a refresh inside the "pbd" substeps needs wider rows
+                _scan_awake_rows(state, workspace, workspace.grid)
+                workspace.fits[0] = 1
+                fresh = True
+            elif workspace.fits[0] == UNUSABLE:
+                workspace.grid.build(state.reference_positions)  # raises the ConfigError
+                workspace.built = False
+            elif done < model.substeps and workspace.fits[0]:
                 state.neighbours_valid[0] = 0
         if model.contact_model == "pbd":
             grid = w.grid
@@ -1578,14 +1681,13 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
     w = workspace
     if model.contact_model == "pbd":
         grid = w.grid
-        return _pbd_substeps(x, v, w.positions_next, w.velocities_next, w.previous, w.pre_velocities, w.mobility,
-                             w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts, w.pair_lambda,
-                             state.anchor_partners, state.anchors, w.anchor_slots, state.reference_positions, w.awake,
-                             w.awake_count, state.asleep, state.slow_seconds,
-                             w.listed, w.epoch[0], w.fits, w.cutoff2, *grid.arrays,
-                             grid.sorted_positions, model.gravity, model.radius, model.restitution, model.friction,
-                             model.static_friction, *w.obstacles, h, model.iterations, first, model.substeps,
-                             half_skin, fresh, w.wake_speed2, int(w.awake_count[0]) < n)
+        return _pbd_run(x, v, w.positions_next, w.velocities_next, w.previous, w.pre_velocities, w.mobility,
+                        w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts, w.pair_lambda,
+                        state.anchor_partners, state.anchors, w.anchor_slots, state.reference_positions, w.awake,
+                        w.awake_count, state.asleep, state.slow_seconds, w.listed, w.epoch, w.fits, w.movers, w.touched, n, w.cutoff2, *grid.update_arrays,
+                        model.gravity, model.radius, model.restitution, model.friction, model.static_friction,
+                        *w.obstacles, h, model.iterations, first, model.substeps, half_skin, fresh,
+                        w.wake_speed2, w.bounds, numba.get_num_threads())
     method = METHODS[model.integrator]
     args = (w.neighbours, w.neighbour_counts, model.radius, 1.0 / model.mass, model.gravity, model.stiffness,
             model.pair_damping, model.wall_damping, model.pair_tangential, model.wall_tangential,
