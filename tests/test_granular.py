@@ -331,6 +331,30 @@ def test_neighbour_rows_are_the_pairs_within_the_cutoff_at_the_rebuild_positions
         assert workspace.neighbours.shape[1] <= max(Workspace.CAPACITY, int(workspace.neighbour_counts[:n].max()))
 
 
+def test_narrow_first_neighbour_rows_widen_without_changing_the_result(monkeypatch):
+    # Rows that start too narrow must widen wherever a refresh needs more columns (inside the
+    # substeps and between them) and give bitwise the run of wide rows.  The particles start
+    # as layers 2.6 r apart, each shifted by 1.3 r: no pair is a candidate (2.5 r) until the
+    # layers land and nest into each other.
+    r = 0.05
+    spacing = 2.6 * r
+    sides = 1.2 + np.arange(6) * spacing
+    layers = [np.stack(np.meshgrid(sides + 0.5 * spacing * (k % 2), [0.1 + k * spacing],
+                                   sides + 0.5 * spacing * (k % 2), indexing="ij"), -1).reshape(-1, 3)
+              for k in range(9)]
+    points = np.concatenate(layers)[:300]
+    digests = []
+    for capacity in (Workspace.CAPACITY, 2):
+        monkeypatch.setattr(Workspace, "CAPACITY", capacity)
+        scene = Granular(n_particles=300, radius=r, emitter_rate=0.0)
+        scene.place(points)
+        for _ in range(60):
+            scene.step(DT)
+        digests.append(scene.state_digest())
+    assert scene.workspace.neighbours.shape[1] > 2
+    assert digests[0] == digests[1]
+
+
 def test_emitter_rate_change_takes_effect_next_step():
     scene = Granular(n_particles=500, emitter_rate=60.0)
     for _ in range(60):
