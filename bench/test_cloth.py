@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 import pytest
 
@@ -51,10 +52,14 @@ def test_flag_40x40_xpbd(benchmark):
     print(f"\ncloth 40x40 xpbd: first frame (cache load / compile) {compile_seconds:.3f} s")
     benchmark.extra_info.update(size="40x40", substeps=scene.params["substeps"], thesis_ms=THESIS_MS_40,
                                 first_step_seconds=compile_seconds)
+    before = list(scene.model.workers.chosen)
     benchmark.pedantic(scene.step, args=(FRAME,), rounds=20 if QUICK else 200, iterations=1, warmup_rounds=1)
+    one, shared = (after - start for after, start in zip(scene.model.workers.chosen, before))
+    benchmark.extra_info.update(frames_on_all_threads=shared / (one + shared))
     median_ms = benchmark.stats.stats.median * 1e3
     print(f"cloth 40x40 xpbd: median {median_ms:.3f} ms per frame ({scene.params['substeps']} substeps; "
-          f"goal <= 0.5 ms; thesis {THESIS_MS_40:g} ms, {THESIS_MS_40 / median_ms:.0f}x)")
+          f"goal <= 0.5 ms; thesis {THESIS_MS_40:g} ms, {THESIS_MS_40 / median_ms:.0f}x); "
+          f"{shared / (one + shared):.0%} of the frames shared by {numba.get_num_threads()} threads")
     assert_goal(median_ms <= 0.5, f"40x40 xpbd: {median_ms:.3f} ms per frame > 0.5 ms")
 
 

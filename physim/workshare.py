@@ -116,7 +116,8 @@ class WorkerCount:
     Each choice keeps its last WINDOW timings; the faster median wins, an untimed choice is tried
     first.  Every ``interval`` calls the other choice is timed once more (a probe): the interval
     starts at PROBE_INTERVAL calls whenever the faster choice changes and doubles, up to
-    MAX_PROBE_INTERVAL, while probes lose.
+    MAX_PROBE_INTERVAL, while probes lose.  ``chosen`` counts the calls run on one worker and on
+    all threads.
     """
 
     WINDOW = 5
@@ -130,6 +131,7 @@ class WorkerCount:
         self._choice = 1
         self._probe = False
         self._last_best = 1
+        self.chosen = [0, 0]
 
     def _best(self) -> int:
         estimates = [statistics.median(r) if len(r) == self.WINDOW else 0.0 for r in self._recent]
@@ -139,6 +141,7 @@ class WorkerCount:
         """The workers for the next call with ``threads`` threads available."""
         if threads == 1:
             self._choice, self._probe = 0, False
+            self.chosen[0] += 1
             return 1
         best = self._best()
         if best != self._last_best:
@@ -148,6 +151,7 @@ class WorkerCount:
         if self._probe:
             self._calls = 0
         self._choice = 1 - best if self._probe else best
+        self.chosen[self._choice] += 1
         return threads if self._choice else 1
 
     def record(self, seconds: float) -> None:
