@@ -617,10 +617,19 @@ def _finish_range(start, end, x, v, previous, inv_mass, inverse_h, margin, frict
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _take(counters, phase, worker, turn, parts):
-    """The part a worker tries on its ``turn``-th try in ``phase`` (its own first), or -1 if taken."""
+def _take(counters, phase, worker, turn, parts, start, end):
+    """Whether a worker takes the part it tries on its ``turn``-th try in ``phase`` (its own first),
+    and that part's range of ``[start, end)``."""
     part = (worker + turn) % parts
-    return part if workshare.claim(counters, phase, part, parts) else -1
+    low, high = _chunk(start, end, part, parts)
+    return workshare.claim(counters, phase, part, parts), low, high
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _next_phase(counters, phase, parts):
+    """Wait until every part of ``phase`` is done; the next phase."""
+    workshare.wait(counters, phase, parts)
+    return phase + 1
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -643,80 +652,66 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
         if refresh:
             wx, wy, wz = gusty_wind(wind, clock[0] + step * h, air, gust_ratios, gust_weights, gust_phases)
             for turn in range(parts):
-                part = _take(counters, phase, worker, turn, parts)
-                if part >= 0:
-                    low, high = _chunk(0, n_triangles, part, parts)
+                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n_triangles)
+                if taken:
                     _triangle_forces_range(low, high, x, v, triangles, wx, wy, wz, air, triangle_forces)
                     workshare.finish(counters, phase, parts)
-            workshare.wait(counters, phase, parts)
-            phase += 1
+            phase = _next_phase(counters, phase, parts)
             for turn in range(parts):
-                part = _take(counters, phase, worker, turn, parts)
-                if part >= 0:
-                    low, high = _chunk(0, n, part, parts)
+                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+                if taken:
                     _gather_wind_range(low, high, triangle_forces, vertex_triangle_start, vertex_triangles,
                                        vertex_forces)
                     workshare.finish(counters, phase, parts)
-            workshare.wait(counters, phase, parts)
-            phase += 1
+            phase = _next_phase(counters, phase, parts)
         if step == 0 or refresh:  # else the previous substep's last phase predicted
             for turn in range(parts):
-                part = _take(counters, phase, worker, turn, parts)
-                if part >= 0:
-                    low, high = _chunk(0, n, part, parts)
+                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+                if taken:
                     _predict_range(low, high, x, v, previous, vertex_forces, inv_mass, gravity, h, decay,
                                    speed_limit, touched)
                     workshare.finish(counters, phase, parts)
-            workshare.wait(counters, phase, parts)
-            phase += 1
+            phase = _next_phase(counters, phase, parts)
         # shear and bend: every band of rows at once, each one serial pass, then the seams between bands
         bands = group_starts.shape[0] // 2
         for first_group, groups in ((0, bands), (bands, bands - 1)):
             for turn in range(parts):
-                part = _take(counters, phase, worker, turn, parts)
-                if part >= 0:
-                    low, high = _chunk(first_group, first_group + groups, part, parts)
+                taken, low, high = _take(counters, phase, worker, turn, parts, first_group, first_group + groups)
+                if taken:
                     constraints._project_range(group_starts[low], group_starts[high], x, pairs, rest_lengths,
                                                shares)
                     workshare.finish(counters, phase, parts)
-            workshare.wait(counters, phase, parts)
-            phase += 1
+            phase = _next_phase(counters, phase, parts)
         for b in range(chain_batch_starts.shape[0] - 1):
             for turn in range(parts):
-                part = _take(counters, phase, worker, turn, parts)
-                if part >= 0:
-                    low, high = _chunk(chain_batch_starts[b], chain_batch_starts[b + 1], part, parts)
+                taken, low, high = _take(counters, phase, worker, turn, parts, chain_batch_starts[b],
+                                         chain_batch_starts[b + 1])
+                if taken:
                     constraints._solve_chain_range(low, high, x, inv_mass, chain_particles, chain_starts,
                                                    chain_rest_lengths, chain_compliance, inverse_h2,
                                                    chain_scratch)
                     workshare.finish(counters, phase, parts)
-            workshare.wait(counters, phase, parts)
-            phase += 1
+            phase = _next_phase(counters, phase, parts)
         if self_collision:
             for turn in range(parts):
-                part = _take(counters, phase, worker, turn, parts)
-                if part >= 0:
-                    low, high = _chunk(0, n, part, parts)
+                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+                if taken:
                     constraints._tether_range(low, high, x, anchors, anchor_lengths)
                     workshare.finish(counters, phase, parts)
-            workshare.wait(counters, phase, parts)
-            phase += 1
+            phase = _next_phase(counters, phase, parts)
             for turn in range(parts):
-                part = _take(counters, phase, worker, turn, parts)
-                if part >= 0:
-                    low, high = _chunk(0, n, part, parts)
+                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+                if taken:
                     _separate_range(low, high, x, previous, inv_mass, neighbours, counts, thickness,
                                     self_friction, corrections)
                     workshare.finish(counters, phase, parts)
-            workshare.wait(counters, phase, parts)
-            phase += 1
+            phase = _next_phase(counters, phase, parts)
         # each particle alone: tethers (or the self-collision corrections), the static shapes,
         # the velocity, and the next substep's prediction if its forces are held
         predict_next = step + 1 < substeps and not (aero and (step + 1) % WIND_REFRESH == 0)
         for turn in range(parts):
-            part = _take(counters, phase, worker, turn, parts)
-            if part >= 0:
-                low, high = _chunk(0, n, part, parts)
+            taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+            if taken:
                 if self_collision:
                     _apply_range(low, high, x, corrections, touched)
                 else:
@@ -727,8 +722,7 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
                     _predict_range(low, high, x, v, previous, vertex_forces, inv_mass, gravity, h, decay,
                                    speed_limit, touched)
                 workshare.finish(counters, phase, parts)
-        workshare.wait(counters, phase, parts)
-        phase += 1
+        phase = _next_phase(counters, phase, parts)
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
