@@ -1,8 +1,8 @@
 """Work sharing inside one parallel region: phases split into parts that threads claim.
 
-A Numba ``prange`` loop costs ~1.8 us to start on 2 threads here, and the cloth's frame has ~100
-dependent phases (colours, chain batches, per-particle passes): one parallel loop per phase
-spends more on starting threads than the phases save.  Instead one loop over ``parts`` workers
+A Numba ``prange`` loop costs ~1.8 us to start on 2 threads here, and the cloth's frame has ~50
+dependent phases (bands of constraints, chain batches, per-particle passes): one parallel loop
+per phase spends more on starting threads than the phases save.  Instead one loop over ``parts`` workers
 runs the whole frame, and in every phase each worker claims parts with an atomic counter::
 
     for worker in prange(parts):
