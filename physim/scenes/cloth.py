@@ -7,7 +7,7 @@ steps" XPBD scheme (Macklin et al. 2019)::
     per 4 substeps:  neighbour lists for self-collision (uniform grid, physim.grid)
                      wind forces per triangle   -> gathered per vertex, held for 4 substeps
     per substep h:   predict  v += h (g + f / m),  x_prev = x,  x += h v
-                     solve    shear and bend constraints, one coloured pass (physim.constraints)
+                     solve    shear and bend constraints: bands of rows at once, then their seams
                      solve    stretch: every row of the grid, then every column, each at once
                      tethers  no particle farther from its nearest pin than at rest
                      separate particles closer than the thickness (self-collision, friction)
@@ -17,8 +17,9 @@ steps" XPBD scheme (Macklin et al. 2019)::
 Solving each row and column of stretch constraints as one tridiagonal system carries the pole's
 reaction along the whole flag in one substep, where one constraint at a time needed 40 substeps
 per frame to keep the wind-loaded edges near the pole within 1%; 8 now keep them within 0.5%.
-Every parallel loop writes only its own items (it gathers per particle, per triangle, per
-constraint of one colour or per chain), so the result is bitwise the same for any thread count.
+Every parallel part writes only its own items (it gathers per particle, per triangle, per band
+of constraints or per chain), so the result is bitwise the same for any thread count; the xpbd
+frame is one parallel region whose workers share out every phase (physim.workshare).
 ``model="springs"`` keeps the same topology as damped springs (ke, kd) integrated by any method
 of :mod:`physim.integrators` to show where each explicit method becomes unstable; its forces run
 row by row over the grid's six spring families, in blocks of whole rows (:func:`_springs_rows`).
@@ -135,11 +136,12 @@ def _vertex_triangles(triangles: np.ndarray, n: int) -> tuple[np.ndarray, np.nda
 # ----------------------------------------------------------------------------------------------
 # Parallel loops
 #
-# Every stage is a plain kernel over an index range (``*_range``) and a parallel wrapper that
-# splits the range into ``chunks`` parts, one per thread (the thread count, passed in from Python:
-# a kernel that asked Numba for it could not be cached).  With ``chunks == 1`` (below
-# PARALLEL_THRESHOLD particles) the wrapper runs the whole range on the calling thread: starting
-# threads costs microseconds per loop, more than a small cloth's loop takes.  Items of one loop
+# Every stage is a plain kernel over an index range (``*_range``).  The xpbd frame shares the
+# ranges of all its stages out between the workers of one parallel region (:func:`xpbd_frame`);
+# elsewhere a parallel wrapper splits the range into ``chunks`` parts, one per thread (the thread
+# count, passed in from Python: a kernel that asked Numba for it could not be cached), and with
+# ``chunks == 1`` (below PARALLEL_THRESHOLD particles) runs it on the calling thread: starting
+# threads costs microseconds per loop, more than a small cloth's loop takes.  Items of one range
 # never write to the same memory, so the result does not depend on how the range is split.
 # ----------------------------------------------------------------------------------------------
 
