@@ -1,6 +1,6 @@
 """Work sharing inside one parallel region: phases split into parts that threads claim.
 
-A Numba ``prange`` loop costs ~1.8 us to start on 2 threads here, and the cloth's frame has ~50
+A Numba ``prange`` loop costs ~1.8 us to start on 2 threads here, and the cloth's frame has ~40
 dependent phases (bands of constraints, chain batches, per-particle passes): one parallel loop
 per phase spends more on starting threads than the phases save.  Instead one loop over ``parts`` workers
 runs the whole frame, and in every phase each worker claims parts with an atomic counter::
@@ -32,6 +32,7 @@ them on one worker or on all, whichever ran faster lately; the result is the sam
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections import deque
 
@@ -113,9 +114,11 @@ def wait(counters, phase, parts):
 class WorkerCount:
     """Run a work-sharing region on one worker or on all threads, whichever ran faster lately.
 
-    Each choice keeps its last WINDOW timings; the faster median wins, an untimed choice is tried
-    first.  Every ``interval`` calls the other choice is timed once more (a probe): the interval
-    starts at PROBE_INTERVAL calls whenever the faster choice changes and doubles, up to
+    Each choice keeps the medians of its last WINDOW timed calls.  The first call after the
+    choice changes is not timed: it pays for waking the threads (or for compiling).  The faster
+    choice runs; every ``interval`` calls, or at once when the running choice's median grows past
+    the other's, the other choice runs WINDOW + 1 calls afresh (a probe) and takes over if its
+    median is lower.  The interval starts at PROBE_INTERVAL calls and doubles, up to
     MAX_PROBE_INTERVAL, while probes lose.  ``chosen`` counts the calls run on one worker and on
     all threads.
     """
@@ -126,37 +129,51 @@ class WorkerCount:
 
     def __init__(self) -> None:
         self._recent = (deque(maxlen=self.WINDOW), deque(maxlen=self.WINDOW))  # one worker, all threads
+        self._best = 1
+        self._choice = 1
+        self._previous = -1
+        self._timed = False
+        self._probe_left = 0
         self._calls = 0
         self._interval = self.PROBE_INTERVAL
-        self._choice = 1
-        self._probe = False
-        self._last_best = 1
         self.chosen = [0, 0]
 
-    def _best(self) -> int:
-        estimates = [statistics.median(r) if len(r) == self.WINDOW else 0.0 for r in self._recent]
-        return int(estimates[1] <= estimates[0])
+    def _median(self, choice: int) -> float:
+        recent = self._recent[choice]
+        return statistics.median(recent) if len(recent) == self.WINDOW else math.inf
 
     def parts(self, threads: int) -> int:
         """The workers for the next call with ``threads`` threads available."""
         if threads == 1:
-            self._choice, self._probe = 0, False
+            self._choice, self._timed = 0, False
             self.chosen[0] += 1
             return 1
-        best = self._best()
-        if best != self._last_best:
-            self._last_best, self._calls, self._interval = best, 0, self.PROBE_INTERVAL
-        self._calls += 1
-        self._probe = self._calls >= self._interval
-        if self._probe:
-            self._calls = 0
-        self._choice = 1 - best if self._probe else best
-        self.chosen[self._choice] += 1
-        return threads if self._choice else 1
+        best, other = self._best, 1 - self._best
+        if self._probe_left == 0 and len(self._recent[best]) == self.WINDOW:
+            if (len(self._recent[other]) < self.WINDOW or self._calls >= self._interval
+                    or self._median(best) > self._median(other)):
+                self._probe_left = self.WINDOW + 1
+                self._recent[other].clear()
+                self._calls = 0
+        if self._probe_left > 0:
+            choice = other
+        else:
+            choice = best
+            self._calls += 1
+        self._timed = choice == self._previous
+        self._previous = self._choice = choice
+        self.chosen[choice] += 1
+        return threads if choice else 1
 
     def record(self, seconds: float) -> None:
         """The wall time (s) of the call just made with :meth:`parts`' answer."""
-        self._recent[self._choice].append(seconds)
-        if self._probe:
-            lost = self._best() != self._choice
-            self._interval = min(2 * self._interval, self.MAX_PROBE_INTERVAL) if lost else self.PROBE_INTERVAL
+        if self._timed:
+            self._recent[self._choice].append(seconds)
+        if self._probe_left > 0:
+            self._probe_left -= 1
+            if self._probe_left == 0:
+                if self._median(1 - self._best) < self._median(self._best):
+                    self._best = 1 - self._best
+                    self._interval = self.PROBE_INTERVAL
+                else:
+                    self._interval = min(2 * self._interval, self.MAX_PROBE_INTERVAL)

@@ -49,10 +49,13 @@ def test_every_part_runs_once_after_the_phase_before(parts):
 
 
 class _Clock:
-    """Frame times of a machine where one worker takes ``serial`` s and all take ``parallel`` s."""
+    """Call times of a machine where one worker takes ``serial`` s and all threads ``parallel`` s,
+    and the first call on all threads after calls on one worker ``wake`` s more (the threads had
+    gone to sleep)."""
 
-    def __init__(self, serial, parallel):
-        self.serial, self.parallel = serial, parallel
+    def __init__(self, serial, parallel, wake=0.0):
+        self.serial, self.parallel, self.wake = serial, parallel, wake
+        self.last = 2
 
 
 def _run(workers, clock, frames, threads=2):
@@ -60,23 +63,30 @@ def _run(workers, clock, frames, threads=2):
     for _ in range(frames):
         parts = workers.parts(threads)
         chosen.append(parts)
-        workers.record(clock.serial if parts == 1 else clock.parallel)
+        woken = parts == 2 and clock.last == 1
+        workers.record(clock.serial if parts == 1 else clock.parallel + (clock.wake if woken else 0.0))
+        clock.last = parts
     return chosen
 
 
+def _probe_starts(chosen, probed):
+    """Where runs of the choice ``probed`` begin."""
+    return [k for k in range(1, len(chosen)) if chosen[k] == probed and chosen[k - 1] != probed]
+
+
 def test_worker_count_keeps_the_faster_choice_and_probes_the_other_less_often_while_it_loses():
-    workers, clock = workshare.WorkerCount(), _Clock(serial=0.7e-3, parallel=0.5e-3)
+    workers, clock = workshare.WorkerCount(), _Clock(serial=0.7e-3, parallel=0.5e-3, wake=2e-3)
     chosen = _run(workers, clock, 600)
     late = chosen[100:]
-    assert late.count(2) > 0.95 * len(late)  # all threads: faster here
-    assert late.count(1) >= 2  # the other choice is still timed now and then
+    assert late.count(2) > 0.95 * len(late)  # all threads: faster here, though waking them costs 2 ms
+    assert late.count(1) >= workshare.WorkerCount.WINDOW  # the other choice is still timed now and then
     clock.parallel = 15e-3  # the machine gets busy: sharing now stalls
-    chosen = _run(workers, clock, 2000)
-    assert chosen[-1500:].count(1) > 0.99 * 1500
-    probes = [k for k, parts in enumerate(chosen) if parts == 2 and k > 100]
-    gaps = np.diff(probes)
-    assert gaps[-1] >= 4 * gaps[0]  # the losing probe comes ever more rarely
-    clock.parallel = 0.4e-3  # quiet again: back to all threads within a few probes
-    chosen = _run(workers, clock, 3 * workshare.WorkerCount.MAX_PROBE_INTERVAL)
+    chosen = _run(workers, clock, 3000)
+    assert chosen[10:20] == [1] * 10  # it notices within a window
+    assert chosen[-2000:].count(1) > 0.99 * 2000
+    gaps = np.diff(_probe_starts(chosen, 2))
+    assert gaps[-1] >= 8 * gaps[0]  # the losing probe comes ever more rarely
+    clock.parallel = 0.4e-3  # quiet again: back to all threads after the next probe
+    chosen = _run(workers, clock, 2 * workshare.WorkerCount.MAX_PROBE_INTERVAL)
     assert chosen[-100:].count(2) > 90
     assert _run(workshare.WorkerCount(), clock, 50, threads=1) == [1] * 50

@@ -636,9 +636,9 @@ def _next_phase(counters, phase, parts):
 
 @numba.njit(cache=True, error_model="numpy")
 def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass, gravity,
-                 pairs, rest_lengths, shares, group_starts, chain_particles, chain_starts, chain_rest_lengths,
-                 chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths, triangles,
-                 vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
+                 pairs, rest_lengths, shares, group_starts, band_rows, chain_particles, chain_starts,
+                 chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths,
+                 triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
                  self_collision, neighbours, counts, thickness, self_friction, margin, friction, ground,
                  ground_height, spheres, capsules, boxes, previous, triangle_forces, vertex_forces, corrections,
                  touched):
@@ -674,17 +674,28 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
                                    speed_limit, touched)
                     workshare.finish(counters, phase, parts)
             phase = _next_phase(counters, phase, parts)
-        # shear and bend: every band of rows at once, each one serial pass, then the seams between bands
+        # shear and bend of a band of rows (one serial pass), then the band's row chains: all bands at
+        # once; then the seams between bands, then the columns
         bands = group_starts.shape[0] // 2
-        for first_group, groups in ((0, bands), (bands, bands - 1)):
-            for turn in range(parts):
-                taken, low, high = _take(counters, phase, worker, turn, parts, first_group, first_group + groups)
-                if taken:
-                    constraints._project_range(group_starts[low], group_starts[high], x, pairs, rest_lengths,
+        rows = chain_batch_starts[0]
+        for turn in range(parts):
+            taken, low, high = _take(counters, phase, worker, turn, parts, 0, bands)
+            if taken:
+                for band in range(low, high):
+                    constraints._project_range(group_starts[band], group_starts[band + 1], x, pairs, rest_lengths,
                                                shares)
-                    workshare.finish(counters, phase, parts)
-            phase = _next_phase(counters, phase, parts)
-        for b in range(chain_batch_starts.shape[0] - 1):
+                    constraints._solve_chain_range(rows + band_rows[band], rows + band_rows[band + 1], x, inv_mass,
+                                                   chain_particles, chain_starts, chain_rest_lengths,
+                                                   chain_compliance, inverse_h2, chain_scratch)
+                workshare.finish(counters, phase, parts)
+        phase = _next_phase(counters, phase, parts)
+        for turn in range(parts):
+            taken, low, high = _take(counters, phase, worker, turn, parts, bands, 2 * bands - 1)
+            if taken:
+                constraints._project_range(group_starts[low], group_starts[high], x, pairs, rest_lengths, shares)
+                workshare.finish(counters, phase, parts)
+        phase = _next_phase(counters, phase, parts)
+        for b in range(1, chain_batch_starts.shape[0] - 1):
             for turn in range(parts):
                 taken, low, high = _take(counters, phase, worker, turn, parts, chain_batch_starts[b],
                                          chain_batch_starts[b + 1])
@@ -728,13 +739,12 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters,
-               inv_mass, gravity, pairs, rest_lengths, shares, group_starts, chain_particles, chain_starts,
-               chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors,
-               anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights,
-               gust_phases, self_collision, neighbours, counts, thickness, self_friction,
-               margin, friction, ground, ground_height, spheres, capsules, boxes,
-               previous, triangle_forces, vertex_forces, corrections, touched):
+def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass, gravity, pairs,
+               rest_lengths, shares, group_starts, band_rows, chain_particles, chain_starts, chain_rest_lengths,
+               chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths, triangles,
+               vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases, self_collision,
+               neighbours, counts, thickness, self_friction, margin, friction, ground, ground_height, spheres,
+               capsules, boxes, previous, triangle_forces, vertex_forces, corrections, touched):
     """Advance positions ``x`` and velocities ``v`` (N, 3) by ``substeps`` XPBD substeps of ``h`` s.
 
     ``decay`` = exp(-linear_damping h); ``speed_limit`` (m/s) caps particle speeds (0: none);
@@ -744,39 +754,40 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counte
     (``vertex_forces`` must be zero when the air density is).
 
     The frame is one parallel region of ``parts`` workers (:mod:`physim.workshare`; ``counters``
-    at least :func:`frame_phases` * (parts + 1) int64), or with ``parts`` 1 a plain call.  Every phase (the wind's two
-    passes, predict, each colour, each chain batch, tethers, self-collision, the static shapes and
-    the velocities) is split into ``parts`` ranges of items that write disjoint data, so the
-    result is bitwise the same for any ``parts``.  Most ranges follow the particle order, rows of
-    the grid, so each worker keeps mostly to its own rows (the columns cross them).  The
-    per-particle end of a substep and the next substep's prediction share a phase unless the
-    wind is refreshed in between.
+    at least :func:`frame_phases` * (parts + 1) int64), or with ``parts`` 1 a plain call.  Every
+    phase (the wind's two passes, predict, the bands of rows (``group_starts``: shear and bend,
+    then the rows' chains from ``band_rows``), the seams between bands, the column chains,
+    tethers, self-collision, the static shapes and the velocities) is split into ``parts`` ranges
+    of items that write disjoint data, so the result is bitwise the same for any ``parts``.  The
+    ranges are bands of rows of the grid, so each worker keeps to its own rows (only the columns
+    cross them).  The per-particle end of a substep and the next substep's prediction share a
+    phase unless the wind is refreshed in between.  The chains' batch 0 must be the rows, in order.
     """
     for k in range(counters.shape[0]):  # a loop: ``counters[:] = 0`` would start a parallel region
         counters[k] = 0
     if parts > 1:
         for worker in prange(parts):
             _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass,
-                         gravity, pairs, rest_lengths, shares, group_starts, chain_particles, chain_starts,
-                         chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors,
-                         anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios,
-                         gust_weights, gust_phases, self_collision, neighbours, counts, thickness, self_friction,
-                         margin, friction, ground, ground_height, spheres, capsules, boxes, previous,
+                         gravity, pairs, rest_lengths, shares, group_starts, band_rows, chain_particles,
+                         chain_starts, chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch,
+                         anchors, anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air,
+                         gust_ratios, gust_weights, gust_phases, self_collision, neighbours, counts, thickness,
+                         self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes, previous,
                          triangle_forces, vertex_forces, corrections, touched)
     else:  # no parallel region: its threads need not wake
         _xpbd_worker(0, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass, gravity,
-                     pairs, rest_lengths, shares, group_starts, chain_particles, chain_starts, chain_rest_lengths,
-                     chain_compliance, chain_batch_starts, chain_scratch, anchors, anchor_lengths, triangles,
-                     vertex_triangle_start, vertex_triangles, air, gust_ratios, gust_weights, gust_phases,
-                     self_collision, neighbours, counts, thickness, self_friction, margin, friction, ground,
-                     ground_height, spheres, capsules, boxes, previous, triangle_forces, vertex_forces, corrections,
-                     touched)
+                     pairs, rest_lengths, shares, group_starts, band_rows, chain_particles, chain_starts,
+                     chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors,
+                     anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios,
+                     gust_weights, gust_phases, self_collision, neighbours, counts, thickness, self_friction,
+                     margin, friction, ground, ground_height, spheres, capsules, boxes, previous, triangle_forces,
+                     vertex_forces, corrections, touched)
     clock[0] += substeps * h
 
 
 def frame_phases(substeps: int, batches: int, self_collision: bool) -> int:
     """An upper bound on the phases of one :func:`xpbd_frame` call of ``substeps`` substeps."""
-    per_substep = 4 + batches + (2 if self_collision else 0)
+    per_substep = 3 + batches + (2 if self_collision else 0)
     return substeps * per_substep + 2 * (-(-substeps // WIND_REFRESH))
 
 
@@ -1172,6 +1183,8 @@ class ClothModel:
     group_starts : ndarray (G+1,) int64
         xpbd: shear and bend group g is ``pairs[group_starts[g]:group_starts[g+1]]``: first the
         bands of rows, then the seams between them (springs: one group).
+    band_rows : ndarray (bands+1,) int64
+        The first row of each band (:func:`_band_groups`).
     chains : physim.constraints.Chains
         xpbd: the stretch constraints as the rows of the grid (one batch) and its columns (the
         other), each chain solved at once; springs: none.
@@ -1239,6 +1252,7 @@ class ClothModel:
     rest_lengths: np.ndarray
     compliance: np.ndarray
     group_starts: np.ndarray
+    band_rows: np.ndarray
     chains: constraints.Chains
     chain_scratch: np.ndarray
     kinds: np.ndarray
@@ -1316,7 +1330,8 @@ class ClothState:
     count: np.ndarray
 
 
-def _band_groups(coloured: constraints.DistanceConstraints, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+def _band_groups(coloured: constraints.DistanceConstraints, nx: int,
+                 ny: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Order the coloured shear and bend constraints by groups the xpbd frame solves in parallel.
 
     The rows split into ``bands`` bands (2 per 32 rows, at least 2 from 4 rows on: a number that
@@ -1324,10 +1339,12 @@ def _band_groups(coloured: constraints.DistanceConstraints, nx: int, ny: int) ->
     between two rows of one band belongs to the band; one that crosses from a band into the next
     (shear and bend reach one and two rows) to the seam between them.  Bands share no particle,
     nor do seams (the bands are thicker than four rows), so the bands run at once, each one
-    serial Gauss-Seidel pass colour by colour, then the seams: two phases of the frame instead of
-    one per colour, and each worker works in its own rows.
+    serial Gauss-Seidel pass colour by colour followed by its rows' chains, then the seams: two
+    phases of the frame instead of one per colour and one for the rows, and each worker works in
+    its own rows.
 
-    Returns the order (into ``coloured``'s constraints) and the group starts (2 bands - 1 groups).
+    Returns the order (into ``coloured``'s constraints), the group starts (2 bands - 1 groups)
+    and each band's first row (bands + 1,).
     """
     bands = 1 if ny < 4 else 2 * max(1, ny // 32)
     colour = np.repeat(np.arange(coloured.n_colours), np.diff(coloured.colour_starts))
@@ -1337,7 +1354,8 @@ def _band_groups(coloured: constraints.DistanceConstraints, nx: int, ny: int) ->
     grouping = np.lexsort((coloured.pairs.min(axis=1), colour, group))
     group_starts = np.zeros(2 * bands, dtype=np.int64)
     np.cumsum(np.bincount(group, minlength=2 * bands - 1), out=group_starts[1:])
-    return grouping, group_starts
+    band_rows = np.searchsorted(np.arange(ny) * bands // ny, np.arange(bands + 1)).astype(np.int64)
+    return grouping, group_starts, band_rows
 
 
 def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
@@ -1373,12 +1391,13 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
         chains = constraints.chains(rows_and_columns, positions,
                                     [[p["compliance"][0]] * len(batch) for batch in rows_and_columns])
         coloured = constraints.build(pairs[~stretch], rest[~stretch], alpha[~stretch], n)
-        grouping, group_starts = _band_groups(coloured, nx, ny)
+        grouping, group_starts, band_rows = _band_groups(coloured, nx, ny)
         order = np.concatenate([np.flatnonzero(~stretch)[coloured.order[grouping]], np.flatnonzero(stretch)])
     else:
         chains = constraints.chains([], positions)
         order = constraints.build(pairs, rest, alpha, n).order
         group_starts = np.array([0, pairs.shape[0]], dtype=np.int64)
+        band_rows = np.array([0, ny], dtype=np.int64)
     springs = p["model"] == "springs"
     kinds = kinds[order].astype(np.int8)
     triangle_start, vertex_triangles = _vertex_triangles(triangles, n)
@@ -1403,7 +1422,7 @@ def build_cloth(params: dict[str, Any]) -> tuple[ClothModel, ClothState]:
     model = ClothModel(
         nx=nx, ny=ny, mass=mass, inv_mass=inv_mass, rest_positions=positions.copy(),
         pairs=np.ascontiguousarray(pairs[order]), rest_lengths=rest[order], compliance=alpha[order],
-        group_starts=group_starts, chains=chains, chain_scratch=chains.scratch(), kinds=kinds,
+        group_starts=group_starts, band_rows=band_rows, chains=chains, chain_scratch=chains.scratch(), kinds=kinds,
         anchors=anchors, anchor_lengths=anchor_lengths,
         stiffness=np.asarray(p["stiffness"], dtype=np.float64), damping=np.asarray(p["damping"], dtype=np.float64),
         family_rest=family_rest_lengths(spacing),
@@ -1473,7 +1492,7 @@ def step(model: ClothModel, state: ClothState, dt: float) -> None:
             xpbd_frame(state.positions, state.velocities, state.wind, state.clock, h, substeps,
                        math.exp(-model.linear_damping * h), speed_limit, parts, model.counters,
                        model.inv_mass, model.gravity, model.pairs, model.rest_lengths, model.shares,
-                       model.group_starts, chains.particles, chains.starts, chains.rest_lengths,
+                       model.group_starts, model.band_rows, chains.particles, chains.starts, chains.rest_lengths,
                        chains.compliance, chains.batch_starts, model.chain_scratch, model.anchors,
                        model.anchor_lengths, model.triangles,
                        model.vertex_triangle_start, model.vertex_triangles,
