@@ -1684,7 +1684,8 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
         return _pbd_run(x, v, w.positions_next, w.velocities_next, w.previous, w.pre_velocities, w.mobility,
                         w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts, w.pair_lambda,
                         state.anchor_partners, state.anchors, w.anchor_slots, state.reference_positions, w.awake,
-                        w.awake_count, state.asleep, state.slow_seconds, w.listed, w.epoch, w.fits, w.movers, w.touched, n, w.cutoff2, *grid.update_arrays,
+                        w.awake_count, state.asleep, state.slow_seconds, w.listed, w.epoch, w.fits, w.movers,
+                        w.touched, n, w.cutoff2, *grid.update_arrays,
                         model.gravity, model.radius, model.restitution, model.friction, model.static_friction,
                         *w.obstacles, h, model.iterations, first, model.substeps, half_skin, fresh,
                         w.wake_speed2, w.bounds, numba.get_num_threads())
