@@ -593,26 +593,46 @@ def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, n
     return moved
 
 
-def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: Workspace, h: float) -> None:
-    """Give the particles past skin/2 new rebuild positions and scan only the rows that change
-    (``_mark_movers``, ``_refresh_rows``): in a pour the falling stream moves past skin/2 in
-    every substep, the pile does not."""
-    w = workspace
-    n = int(state.active[0])
-    count = int(w.awake_count[0])
-    x, v, reference = state.positions, state.velocities, state.reference_positions
-    moved = _mark_movers(x, v, reference, w.awake, count, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
-                         w.neighbour_counts, w.listed, w.epoch[0])
-    grid = w.grid.update(reference, w.movers[:moved])  # only the movers' rebuild positions changed
+@numba.njit(cache=True)
+def _refresh(x, v, reference, awake, count, n, asleep, h, half_skin, movers, touched, neighbours, counts, listed,
+             epoch, cutoff2, origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids, sorted_positions,
+             slot_of):
+    """Give the particles that may pass skin/2 in the coming substep of ``h`` s new rebuild
+    positions (``_mark_movers``), move them in the grid (``physim.grid.move_dense``) and scan
+    again only the rows that change (``_refresh_rows``; every awake row when more than one
+    particle in FULL_SCAN_MOVERS moves, in parallel): in a pour the falling stream moves past
+    skin/2 in every substep, the pile does not.  Returns 1 when the list is valid, WIDER_ROWS
+    when a scanned row has more candidates than ``neighbours`` has columns (widen, rescan every
+    awake row), UNUSABLE for a rebuild position the grid cannot hold (the grid must be built).
+    """
+    moved = _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, neighbours, counts, listed,
+                         epoch[0])
+    if move_dense(reference, movers[:moved], origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids,
+                  sorted_positions, slot_of):
+        return UNUSABLE
+    epoch[0] += 1
     if moved * FULL_SCAN_MOVERS > count:  # a collapsing pile: the parallel scan of every row is cheaper
-        w.touched[:n] = 0
-        _scan_awake_rows(state, w, grid)
+        touched[:n] = 0
+        _scan_neighbours(n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours,
+                         counts, asleep, listed, epoch[0])
+        most = counts[:n].max() if n else 0
     else:
-        w.epoch[0] += 1
-        most = _refresh_rows(reference, n, state.asleep, w.movers, moved, w.touched, w.listed, w.epoch[0],
-                             w.cutoff2, *grid.arrays, grid.sorted_positions, w.neighbours, w.neighbour_counts)
-        if most > w.neighbours.shape[1]:
-            _scan_awake_rows(state, w, grid)  # rare growth: rescan every awake row, wider
+        most = _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch[0], cutoff2, origin,
+                             inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours, counts)
+    return WIDER_ROWS if most > neighbours.shape[1] else 1
+
+
+def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: Workspace, h: float) -> None:
+    """``_refresh`` from Python (after an emission, and for "dem" between its substeps)."""
+    w = workspace
+    status = _refresh(state.positions, state.velocities, state.reference_positions, w.awake, int(w.awake_count[0]),
+                      int(state.active[0]), state.asleep, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
+                      w.neighbour_counts, w.listed, w.epoch, w.cutoff2, *w.grid.update_arrays)
+    if status == UNUSABLE:
+        w.built = False
+        w.grid.build(state.reference_positions)  # raises the ConfigError naming the position
+    if status == WIDER_ROWS:
+        _scan_awake_rows(state, w, w.grid)  # rare growth: rescan every awake row, wider
     state.neighbours_valid[0] = 1
 
 
@@ -1249,13 +1269,11 @@ def _pbd_run(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, m
              restitution, friction, static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h,
              iterations, first, substeps, half_skin, fresh_list, sleep_speed2, bounds, threads):
     """Run substeps ``first..substeps-1`` (``_pbd_substeps``), refreshing the neighbour list
-    in between as ``_refresh_neighbours`` does (the same rows, bitwise), without returning to
-    Python: in a pour the stream needs a refresh in every substep, and each return cost ~15 us
+    in between (``_refresh``) without returning to Python: in a pour the stream needs a refresh in every substep, and each return cost ~15 us
     of call overhead.  Returns the substeps done; fewer than ``substeps`` with ``fits[0]`` =
     0 (a woken row is wider than the list: rebuild), WIDER_ROWS (a refreshed row is: widen and
     rescan every awake row) or UNUSABLE (a rebuild position the grid cannot hold).
     """
-    capacity = neighbours.shape[1]
     done = first
     fresh = fresh_list
     while True:
@@ -1268,25 +1286,11 @@ def _pbd_run(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, m
                              sleep_speed2, awake_count[0] < n, bounds, threads)
         if done == substeps or fits[0] == 0:
             return done
-        count = awake_count[0]
-        moved = _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, neighbours,
-                             neighbour_counts, listed, epoch[0])
-        if move_dense(reference, movers[:moved], origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids,
-                      sorted_positions, slot_of):
-            fits[0] = UNUSABLE
-            return done
-        epoch[0] += 1
-        if moved * FULL_SCAN_MOVERS > count:  # a collapsing pile: the parallel scan of every row is cheaper
-            touched[:n] = 0
-            _scan_neighbours(n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
-                             neighbours, neighbour_counts, asleep, listed, epoch[0])
-            most = neighbour_counts[:n].max() if n else 0
-        else:
-            most = _refresh_rows(reference, n, asleep, movers, moved, touched, listed, epoch[0], cutoff2, origin,
-                                 inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours,
-                                 neighbour_counts)
-        if most > capacity:
-            fits[0] = WIDER_ROWS
+        status = _refresh(x, v, reference, awake, awake_count[0], n, asleep, h, half_skin, movers, touched,
+                          neighbours, neighbour_counts, listed, epoch, cutoff2, origin, inv_cell, dims, limit,
+                          cell_of, cell_start, sorted_ids, sorted_positions, slot_of)
+        if status != 1:
+            fits[0] = status
             return done
         fresh = True  # the first substep runs on it even if a particle is faster than skin/h
 
