@@ -265,6 +265,24 @@ def test_dem_explicit_euler_below_critical_time_step_explodes_detectably():
     assert np.all(np.isfinite(scene.state.positions)), "the last good state stays readable"
 
 
+@pytest.mark.parametrize("model", ["pbd", "dem"])
+def test_particle_flung_beyond_the_grid_is_a_divergence_and_the_state_is_kept(model):
+    # 1e30 m/s, as a blown-up step would give: the refresh's rebuild position x + h v / 2 lies
+    # beyond the neighbour grid's reach; that is a divergence, not a configuration error, and
+    # the state stays as it was before the step (formerly a ConfigError left it half-stepped).
+    scene = Granular(n_particles=300, model=model, prefill=True)
+    scene.step(DT)
+    scene.state.velocities[5] = 1e30
+    before = scene.state_digest()
+    with pytest.raises(SimulationDiverged, match="grid"):
+        scene.step(DT)
+    assert scene.state_digest() == before and scene.steps == 1
+    scene.state.velocities[5] = 0.0
+    scene.step(DT)  # the scene goes on from the restored state
+    assert scene.steps == 2 and np.all(np.isfinite(scene.state.positions))
+
+
+
 DETERMINISM_SCRIPT = textwrap.dedent("""
     import json
     from physim.scenes import granular

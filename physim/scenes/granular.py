@@ -77,7 +77,7 @@ from numba import prange
 from .. import _validate
 from ..collide import contact_sphere_capsule, contact_sphere_in_aabb, contact_sphere_sphere
 from ..draw import Boxes, Capsules, DrawList, Spheres
-from ..errors import ConfigError
+from ..errors import ConfigError, SimulationDiverged
 from ..grid import (CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, threads_for, dense_cell,
                     dense_neighbour_range, move_dense)
 from ..integrators import METHODS, fill_coefficients
@@ -622,6 +622,23 @@ def _refresh(x, v, reference, awake, count, n, asleep, h, half_skin, movers, tou
     return WIDER_ROWS if most > neighbours.shape[1] else 1
 
 
+class _Escaped(Exception):
+    """A rebuild position the neighbour grid cannot hold (``Granular`` raises SimulationDiverged)."""
+
+
+def _escaped(state: GranularState, workspace: Workspace) -> None:
+    """Raise ``_Escaped`` naming the particle whose rebuild position the grid cannot hold.
+
+    The positions a refresh gives are x + h v / 2 of particles inside the box, so only a
+    diverging step produces one (more than ~1e12 cells from the grid's origin); the grid is
+    then inconsistent and must be built again."""
+    workspace.built = False
+    try:
+        workspace.grid.build(state.reference_positions)
+    except ConfigError as error:
+        raise _Escaped(str(error)) from None
+
+
 def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: Workspace, h: float) -> None:
     """``_refresh`` from Python (after an emission, and for "dem" between its substeps)."""
     w = workspace
@@ -629,8 +646,7 @@ def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: W
                       int(state.active[0]), state.asleep, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
                       w.neighbour_counts, w.listed, w.epoch, w.cutoff2, *w.grid.update_arrays)
     if status == UNUSABLE:
-        w.built = False
-        w.grid.build(state.reference_positions)  # raises the ConfigError naming the position
+        _escaped(state, w)
     if status == WIDER_ROWS:
         _scan_awake_rows(state, w, w.grid)  # rare growth: rescan every awake row, wider
     state.neighbours_valid[0] = 1
@@ -1269,10 +1285,11 @@ def _pbd_run(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, m
              restitution, friction, static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h,
              iterations, first, substeps, half_skin, fresh_list, sleep_speed2, bounds, threads):
     """Run substeps ``first..substeps-1`` (``_pbd_substeps``), refreshing the neighbour list
-    in between (``_refresh``) without returning to Python: in a pour the stream needs a refresh in every substep, and each return cost ~15 us
-    of call overhead.  Returns the substeps done; fewer than ``substeps`` with ``fits[0]`` =
-    0 (a woken row is wider than the list: rebuild), WIDER_ROWS (a refreshed row is: widen and
-    rescan every awake row) or UNUSABLE (a rebuild position the grid cannot hold).
+    in between (``_refresh``) without returning to Python: in a pour the stream needs a refresh
+    in every substep, and each return cost ~15 us of call overhead.  Returns the substeps done;
+    fewer than ``substeps`` with ``fits[0]`` = 0 (a woken row is wider than the list: rebuild),
+    WIDER_ROWS (a refreshed row is: widen and rescan every awake row) or UNUSABLE (a rebuild
+    position the grid cannot hold).
     """
     done = first
     fresh = fresh_list
@@ -1627,6 +1644,9 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
     ConfigError
         For ``"dem"`` when the substep dt / substeps exceeds ``model.critical_dt`` (nothing
         is changed then).
+    _Escaped
+        When a particle's rebuild position is beyond the grid's reach (only a diverging step
+        flings one that far; the state is then half-stepped: ``Granular.step`` restores it).
     """
     h = dt / model.substeps
     if model.contact_model == "dem" and h > model.critical_dt:
@@ -1665,8 +1685,7 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
                 workspace.fits[0] = 1
                 fresh = True
             elif workspace.fits[0] == UNUSABLE:
-                workspace.grid.build(state.reference_positions)  # raises the ConfigError
-                workspace.built = False
+                _escaped(state, workspace)
             elif done < model.substeps and workspace.fits[0]:
                 state.neighbours_valid[0] = 0
         if model.contact_model == "pbd":
@@ -1815,7 +1834,10 @@ class Granular(Scene):
         return state
 
     def _advance(self, dt: float) -> None:
-        step(self.model, self.state, dt, self.workspace)
+        try:
+            step(self.model, self.state, dt, self.workspace)
+        except _Escaped as escaped:  # the base class restores the state from before the step
+            raise SimulationDiverged(self.steps, "a particle left the neighbour grid's reach", str(escaped)) from None
 
     def _restore(self, backup) -> None:
         """Undo a failed step; the neighbour list is rebuilt from the restored state."""
