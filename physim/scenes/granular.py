@@ -634,9 +634,10 @@ def _escaped(state: GranularState, workspace: Workspace) -> None:
     then inconsistent and must be built again."""
     workspace.built = False
     try:
-        workspace.grid.build(state.reference_positions)
+        workspace.grid.build(state.reference_positions)  # names the position in its ConfigError
     except ConfigError as error:
         raise _Escaped(str(error)) from None
+    raise _Escaped("a rebuild position the grid could not place")  # build and update test alike
 
 
 def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: Workspace, h: float) -> None:
