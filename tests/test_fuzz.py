@@ -138,9 +138,9 @@ def test_granular_in_range_parameters_step(params):
     assert np.all(active >= box.model.box_min) and np.all(active <= box.model.box_max)  # contained
 
 
-GRANULAR_BAD = [("n_particles", 0), ("n_particles", 1.5), ("radius", 0.0), ("radius", 0.6), ("density", -1.0),
-                ("emitter_rate", -1.0), ("emitter_speed", 101.0), ("restitution", 1.1), ("friction", -0.1),
-                ("model", "sph"), ("integrator", "leapfrog"), ("substeps", 0), ("iterations", 0),
+GRANULAR_BAD = [("n_particles", 0), ("n_particles", 1.5), ("radius", 0.0), ("radius", 0.002), ("radius", 0.6),
+                ("density", -1.0), ("emitter_rate", -1.0), ("emitter_speed", 101.0), ("restitution", 1.1),
+                ("friction", -0.1), ("model", "sph"), ("integrator", "leapfrog"), ("substeps", 0), ("iterations", 0),
                 ("stiffness", 0.0), ("gravity", [0.0, math.nan, 0.0]), ("prefill", "yes"), ("seed", -1)]
 
 

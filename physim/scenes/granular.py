@@ -110,6 +110,10 @@ FULL_SCAN_MOVERS = 2
 #: ``Workspace.fits`` after a refresh inside the substeps (``_pbd_run``) that needs wider rows,
 #: or met a rebuild position the grid cannot hold (0: a woken row needs wider rows; 1: fits).
 WIDER_ROWS, UNUSABLE = -1, -2
+#: Smallest particle radius (m).  The dense neighbour grid spans the box with cells of
+#: (2 + SKIN) r (1 + CELL_MARGIN): 164^3 cells at 1 cm (the process grows by ~100 MB), and
+#: 8x as many for each halving of r (5 mm: ~1 GB and 3 s to build, 2 mm: 12 GB and 40 s).
+MIN_RADIUS = 0.01
 #: Gap (fraction of the radius) between a new particle and the emitter / its lattice neighbours.
 GAP = 0.1
 #: A step whose kinetic + gravitational energy exceeds this multiple of the energy the
@@ -1529,7 +1533,7 @@ def build_granular(n_particles: int = 2000, radius: float = 0.05, density: float
                    gravity=(0.0, -9.81, 0.0), seed: int = 0) -> GranularModel:
     """Validate the parameters and build the frozen :class:`GranularModel` (see :class:`Granular`)."""
     n_particles = _validate.integer("n_particles", n_particles, low=1, high=10_000_000)
-    radius = _validate.positive("radius", radius, high=0.5)
+    radius = _validate.number("radius", radius, low=MIN_RADIUS, high=0.5)
     density = _validate.positive("density", density)
     restitution = _validate.number("restitution", restitution, low=0.0, high=1.0)
     friction = _validate.number("friction", friction, low=0.0, high=10.0)
@@ -1740,7 +1744,7 @@ class Granular(Scene):
         Particle slots N (default 2000).  They are emitted over time, or all placed at once
         with ``prefill``.
     radius : float
-        Particle radius r (m, default 0.05).
+        Particle radius r (m, default 0.05; MIN_RADIUS = 0.01 to 0.5).
     density : float
         kg/m^3 (default 2500, glass); the mass is density 4/3 pi r^3 (1.31 kg by default).
     emitter_rate : float
