@@ -630,12 +630,17 @@ class _Escaped(Exception):
     """A rebuild position the neighbour grid cannot hold (``Granular`` raises SimulationDiverged)."""
 
 
-def _escaped(state: GranularState, workspace: Workspace) -> None:
-    """Raise ``_Escaped`` naming the particle whose rebuild position the grid cannot hold.
+def _mend_list(state: GranularState, workspace: Workspace, status: int) -> None:
+    """Act on a refresh that did not give a valid list (``_refresh``'s status).
 
-    The positions a refresh gives are x + h v / 2 of particles inside the box, so only a
-    diverging step produces one (more than ~1e12 cells from the grid's origin); the grid is
-    then inconsistent and must be built again."""
+    WIDER_ROWS: rescan every awake row, widening the rows.  UNUSABLE: raise ``_Escaped``
+    naming the particle whose rebuild position the grid cannot hold.  The positions a refresh
+    gives are x + h v / 2 of particles inside the box, so only a diverging step produces one
+    (more than ~1e12 cells from the grid's origin); the grid must then be built again.
+    """
+    if status == WIDER_ROWS:
+        _scan_awake_rows(state, workspace, workspace.grid)  # rare growth: rescan every awake row, wider
+        return
     workspace.built = False
     try:
         workspace.grid.build(state.reference_positions)  # names the position in its ConfigError
@@ -650,10 +655,8 @@ def _refresh_neighbours(model: GranularModel, state: GranularState, workspace: W
     status = _refresh(state.positions, state.velocities, state.reference_positions, w.awake, int(w.awake_count[0]),
                       int(state.active[0]), state.asleep, h, 0.5 * model.skin, w.movers, w.touched, w.neighbours,
                       w.neighbour_counts, w.listed, w.epoch, w.cutoff2, *w.grid.update_arrays)
-    if status == UNUSABLE:
-        _escaped(state, w)
-    if status == WIDER_ROWS:
-        _scan_awake_rows(state, w, w.grid)  # rare growth: rescan every awake row, wider
+    if status != 1:
+        _mend_list(state, w, status)
     state.neighbours_valid[0] = 1
 
 
@@ -1685,12 +1688,10 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
                 fresh = True  # the first substep runs on it even if a particle is faster than skin/h
             done = _run_substeps(model, state, workspace, n, h, done, half_skin, fresh)
             fresh = False
-            if workspace.fits[0] == WIDER_ROWS:  # a refresh inside the "pbd" substeps needs wider rows
-                _scan_awake_rows(state, workspace, workspace.grid)
+            if workspace.fits[0] < 0:  # a refresh inside the "pbd" substeps gave WIDER_ROWS or UNUSABLE
+                _mend_list(state, workspace, int(workspace.fits[0]))
                 workspace.fits[0] = 1
                 fresh = True
-            elif workspace.fits[0] == UNUSABLE:
-                _escaped(state, workspace)
             elif done < model.substeps and workspace.fits[0]:
                 state.neighbours_valid[0] = 0
         if model.contact_model == "pbd":
