@@ -118,16 +118,30 @@ def test_reset_and_digest():
     assert repr(scene) == "Falling(n=4, integrator='ab2', blow_up_time=inf)"
 
 
-def test_diverging_step_raises_and_keeps_the_last_good_state():
-    scene = Falling(integrator="symplectic_euler", blow_up_time=0.25)
+@pytest.mark.parametrize("n", [4, 20000])
+@pytest.mark.parametrize("replace", [False, True])
+def test_diverging_step_raises_and_keeps_the_last_good_state(n, replace):
+    scene = Falling(n=n, integrator="symplectic_euler", blow_up_time=0.25)
     for _ in range(3):  # accel evaluated at t = 0, 0.1, 0.2 < 0.25
         scene.step(0.1)
+    if replace:  # a caller's own array instead of the scene's buffer: guarded all the same
+        scene.state.velocities = scene.state.velocities.copy()
     good = scene.state_digest()
     with pytest.raises(SimulationDiverged) as info:
-        scene.step(0.1)  # accel at t = 0.3 is infinite
-    assert info.value.step == 3 and "not finite" in info.value.quantity
+        scene.step(0.1)  # accel at t = 0.3 is infinite: the positions' first row turns infinite first
+    assert info.value.step == 3 and info.value.quantity == "positions is not finite (flat index 0)"
     assert scene.state_digest() == good and scene.steps == 3
-    assert np.all(np.isfinite(scene.state.positions))
+    assert np.all(np.isfinite(scene.state.positions)) and np.all(np.isfinite(scene.state.velocities))
+
+
+def test_non_finite_value_is_named_by_its_array_and_flat_index():
+    scene = Falling(n=20000)
+    assert scene._divergence() is None
+    scene.state.velocities[123, 2] = np.nan
+    assert scene._divergence() == "velocities is not finite (flat index 371)"
+    scene.state.count[...] = 0  # an integer array is not checked; the NaN still is
+    scene.state.positions[7, 1] = -np.inf
+    assert scene._divergence() == "positions is not finite (flat index 22)"
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])

@@ -32,6 +32,10 @@ from ..draw import DrawList
 from ..errors import SimulationDiverged
 
 
+#: Byte alignment of each array in a state buffer (a cache line).
+_ALIGNMENT = 64
+
+
 @numba.njit(cache=True)
 def _first_non_finite(flat):
     """Index of the first NaN/Inf in a 1-D array, or -1."""
@@ -49,6 +53,63 @@ def _first_non_finite(flat):
 def state_arrays(state: Any) -> dict[str, np.ndarray]:
     """The named arrays of a state dataclass, in field order."""
     return {f.name: getattr(state, f.name) for f in dataclasses.fields(state)}
+
+
+class _StateBuffer:
+    """A state dataclass whose arrays are views of one contiguous buffer, floating-point ones
+    first, so the guard of :meth:`Scene.step` copies and checks it in one pass each.
+
+    Attributes
+    ----------
+    state : dataclass
+        The state, with every array a view of ``buffer`` (the same values as the one given).
+    buffer : (bytes,) uint8
+    floats : (m,) float64 or None
+        The float64 arrays, one after another (the gaps between them are zero); None when the
+        state also holds other floating-point arrays.
+    """
+
+    def __init__(self, state: Any) -> None:
+        arrays = state_arrays(state)
+        order = sorted(arrays, key=lambda name: arrays[name].dtype.kind != "f")  # stable: floats first
+        offsets, end = {}, 0
+        for name in order:
+            offsets[name] = end
+            end += -(-arrays[name].nbytes // _ALIGNMENT) * _ALIGNMENT
+        self.buffer = np.zeros(end + _ALIGNMENT, dtype=np.uint8)
+        start = -self.buffer.ctypes.data % _ALIGNMENT  # the first aligned byte
+        self.buffer = self.buffer[start:start + end]
+        views = {}
+        for name in order:
+            array = arrays[name]
+            view = self.buffer[offsets[name]:offsets[name] + array.nbytes].view(array.dtype).reshape(array.shape)
+            np.copyto(view, array)
+            views[name] = view
+        self.state = dataclasses.replace(state, **views)
+        self._views = views
+        float_kinds = {arrays[name].dtype for name in order if arrays[name].dtype.kind == "f"}
+        float_end = max((offsets[n] + arrays[n].nbytes for n in order if arrays[n].dtype.kind == "f"), default=0)
+        self.floats = self.buffer[:float_end].view(np.float64) if float_kinds <= {np.dtype(np.float64)} else None
+        self._float_starts = [(offsets[name], name) for name in order if arrays[name].dtype.kind == "f"]
+
+    def holds(self, state: Any) -> bool:
+        """Whether ``state`` still has this buffer's views as its arrays (none was replaced)."""
+        return all(getattr(state, name) is view for name, view in self._views.items())
+
+    def copy_from(self, other: "_StateBuffer") -> None:
+        """This buffer's values become ``other``'s (of the same layout).
+
+        One thread: a parallel copy saved ~20 us of the 2000 pour's ~1 MB on a quiet host and
+        cost ~300 us when another process kept a core busy (its threads wait for each other)."""
+        np.copyto(self.buffer, other.buffer)
+
+    def non_finite(self) -> str | None:
+        """Which array holds a NaN/Inf (and where), or None."""
+        index = _first_non_finite(self.floats)
+        if index < 0:
+            return None
+        start, name = max(entry for entry in self._float_starts if entry[0] <= 8 * index)
+        return f"{name} is not finite (flat index {index - start // 8})"
 
 
 class Scene(abc.ABC):
@@ -94,6 +155,8 @@ class Scene(abc.ABC):
 
         Subclasses add cheap physical bounds (e.g. a speed limit) and call ``super()``.
         """
+        if self._buffer.floats is not None and self._buffer.holds(self.state):
+            return self._buffer.non_finite()
         for name, array in state_arrays(self.state).items():
             if array.dtype.kind == "f":
                 index = _first_non_finite(array.reshape(-1))
@@ -103,9 +166,15 @@ class Scene(abc.ABC):
 
     # --- common behaviour ----------------------------------------------------------------
     def _start(self) -> None:
-        """Create the initial state and the backup buffers (call at the end of __init__)."""
-        self.state = self._initial_state()
-        self._backup = dataclasses.replace(self.state, **{k: v.copy() for k, v in state_arrays(self.state).items()})
+        """Create the initial state and the backup buffers (call at the end of __init__).
+
+        The state's arrays become views of one buffer (``_StateBuffer``), and so do the
+        backup's: the guard of :meth:`step` then copies one buffer and checks one array.
+        """
+        self._buffer = _StateBuffer(self._initial_state())
+        self.state = self._buffer.state
+        self._backup_buffer = _StateBuffer(self.state)
+        self._backup = self._backup_buffer.state
         self.time = 0.0
         self.steps = 0
 
@@ -119,18 +188,20 @@ class Scene(abc.ABC):
             state from before this call is restored, so ``scene.state`` stays readable.
         """
         dt = _validate.positive("dt", dt, high=1.0)
-        current = state_arrays(self.state)
-        backup = state_arrays(self._backup)
-        for name, array in current.items():
-            np.copyto(backup[name], array)
+        if self._buffer.holds(self.state):
+            self._backup_buffer.copy_from(self._buffer)
+        else:  # a caller replaced a state array: copy them one by one
+            backup = state_arrays(self._backup)
+            for name, array in state_arrays(self.state).items():
+                np.copyto(backup[name], array)
         try:
             self._advance(dt)
             reason = self._divergence()
         except SimulationDiverged:
-            self._restore(backup)
+            self._restore(state_arrays(self._backup))
             raise
         if reason is not None:
-            self._restore(backup)
+            self._restore(state_arrays(self._backup))
             raise SimulationDiverged(self.steps, reason)
         self.time += dt
         self.steps += 1
