@@ -521,8 +521,8 @@ def _skin_travel(i, x, v, reference, h):
 @numba.njit(cache=True)
 def _needs_rebuild(x, v, reference, awake, count, h, half_skin):
     """True if an awake particle may move more than ``half_skin`` from its rebuild position this
-    substep (sleeping ones do not move)."""
-    for k in range(count):
+    substep (sleeping ones do not move).  The newest first: in a pour they are the falling stream."""
+    for k in range(count - 1, -1, -1):
         if _skin_travel(awake[k], x, v, reference, h) > half_skin:
             return True
     return False
@@ -773,24 +773,18 @@ def _balance(awake, count, neighbour_counts, bounds, parts):
 
 
 @numba.njit(parallel=True, cache=True)
-def _predict(x, v, velocity_source, previous, pre_velocities, awake, bounds, neighbour_counts, pair_lambda,
-             obstacle_lambda, gravity, h):
-    """v = v_source + h g; remember x and v; x += h v (symplectic Euler prediction); clear the
-    lambdas (of the awake particles)."""
-    capacity = pair_lambda.shape[1]
+def _predict(x, velocity_source, previous, pre_velocities, awake, bounds, gravity, h):
+    """The symplectic Euler prediction of the awake particles: the velocity v = v_source + h g
+    into ``pre_velocities``, x into ``previous``, x += h v.  (The last Jacobi pass writes the
+    velocities, the first one starts the lambdas.)"""
     for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
         for k in range(bounds[part], bounds[part + 1]):
             i = awake[k]
             for axis in range(3):
                 velocity = velocity_source[i, axis] + h * gravity[axis]
-                v[i, axis] = velocity
                 pre_velocities[i, axis] = velocity
                 previous[i, axis] = x[i, axis]
                 x[i, axis] += h * velocity
-            for slot in range(min(neighbour_counts[i], capacity)):
-                pair_lambda[i, slot] = 0.0
-            for o in range(N_OBSTACLES):
-                obstacle_lambda[i, o] = 0.0
 
 
 @numba.njit(cache=True, inline="always")
@@ -908,7 +902,7 @@ def _pair_contact(x, xi, j, radius, diameter2):
 @numba.njit(parallel=True, cache=True)
 def _project(x, x_next, previous, v, awake, bounds, neighbours, neighbour_counts, pair_lambda, obstacle_lambda,
              anchors, anchor_slots, mobility, radius, static_friction, box_min, box_max, capsules,
-             emitter_center, emitter_radius, inv_h, update_velocities):
+             emitter_center, emitter_radius, inv_h, first_pass, update_velocities):
     """One Jacobi pass from ``x`` into ``x_next``: each particle gathers its share of every
     overlap plus static friction, then is projected out of every obstacle exactly, with static
     friction too.
@@ -923,8 +917,9 @@ def _project(x, x_next, previous, v, awake, bounds, neighbours, neighbour_counts
     columns collapsed after 1.5 s that way) but measured from the anchor stays a fixed small
     offset, like the resting overlap of the normal direction.  A particle on fewer than
     HOLDING_SUPPORTS supports has no particle friction (``UNHELD``).  Obstacle contacts are
-    exact per pass, so they cancel the substep's tangential displacement.  With
-    ``update_velocities`` also v = (x_next - x_previous) / h."""
+    exact per pass, so they cancel the substep's tangential displacement.  The lambdas sum the
+    corrections of the substep's passes: the ``first_pass`` sets them (0 for a candidate not
+    touching), the others add to them.  With ``update_velocities`` also v = (x_next - x_previous) / h."""
     diameter2 = 4.0 * radius * radius
     for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
         for k in range(bounds[part], bounds[part + 1]):
@@ -937,9 +932,11 @@ def _project(x, x_next, previous, v, awake, bounds, neighbours, neighbour_counts
                 j = neighbours[i, slot]
                 hit, normal, depth = _pair_contact(x, xi, j, radius, diameter2)
                 if not hit:
+                    if first_pass:
+                        pair_lambda[i, slot] = 0.0
                     continue
                 nx, ny, nz = normal
-                lam = pair_lambda[i, slot] + depth
+                lam = depth if first_pass else pair_lambda[i, slot] + depth
                 pair_lambda[i, slot] = lam
                 share = mobility_i / (mobility_i + mobility[j])
                 sx += share * depth * nx
@@ -969,6 +966,9 @@ def _project(x, x_next, previous, v, awake, bounds, neighbours, neighbour_counts
                         anchors[i, a, axis] = previous[i, axis] - previous[j, axis]
             scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
             px, py, pz = xi[0] + scale * sx, xi[1] + scale * sy, xi[2] + scale * sz
+            if first_pass:
+                for o in range(N_OBSTACLES):
+                    obstacle_lambda[i, o] = 0.0
             for o in range(N_OBSTACLES):
                 if not _near_obstacle(o, px, py, pz, radius, box_min, box_max, capsules, emitter_center,
                                       emitter_radius):
@@ -1257,8 +1257,7 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
                 _copy_rows(v_next, v, awake, count)
             return s
         parts = _balance(awake, count, neighbour_counts, bounds, threads)
-        _predict(x, v, velocity, previous, pre_velocities, awake, parts, neighbour_counts, pair_lambda,
-                 obstacle_lambda, gravity, h)
+        _predict(x, velocity, previous, pre_velocities, awake, parts, gravity, h)
         _count_contacts(x, previous, awake, parts, neighbours, neighbour_counts, anchor_partners, anchors,
                         anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules,
                         emitter_center, emitter_radius)
@@ -1266,7 +1265,7 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
         for iteration in range(iterations):
             _project(source, target, previous, v, awake, parts, neighbours, neighbour_counts, pair_lambda,
                      obstacle_lambda, anchors, anchor_slots, mobility, radius, static_friction, box_min, box_max,
-                     capsules, emitter_center, emitter_radius, 1.0 / h, iteration == iterations - 1)
+                     capsules, emitter_center, emitter_radius, 1.0 / h, iteration == 0, iteration == iterations - 1)
             source, target = target, source
         if iterations % 2 == 1:
             _copy_rows(x_next, x, awake, count)
