@@ -373,6 +373,13 @@ def test_narrow_first_neighbour_rows_widen_without_changing_the_result(monkeypat
     assert digests[0] == digests[1]
 
 
+def test_non_finite_state_is_named_by_its_array_even_after_an_empty_one():
+    scene = Granular(n_particles=50, prefill=True)  # "pbd": the integrator history is empty
+    assert scene.state.work.size == 0 and scene._divergence() is None
+    scene.state.slow_seconds[7] = np.nan
+    assert scene._divergence() == "slow_seconds is not finite (flat index 7)"
+
+
 def test_emitter_rate_change_takes_effect_next_step():
     scene = Granular(n_particles=500, emitter_rate=60.0)
     for _ in range(60):

@@ -90,7 +90,8 @@ class _StateBuffer:
         float_kinds = {arrays[name].dtype for name in order if arrays[name].dtype.kind == "f"}
         float_end = max((offsets[n] + arrays[n].nbytes for n in order if arrays[n].dtype.kind == "f"), default=0)
         self.floats = self.buffer[:float_end].view(np.float64) if float_kinds <= {np.dtype(np.float64)} else None
-        self._float_starts = [(offsets[name], name) for name in order if arrays[name].dtype.kind == "f"]
+        self._float_starts = [(offsets[name], name) for name in order  # an empty array starts where the next does
+                              if arrays[name].dtype.kind == "f" and arrays[name].size]
 
     def holds(self, state: Any) -> bool:
         """Whether ``state`` still has this buffer's views as its arrays (none was replaced)."""
