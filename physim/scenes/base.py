@@ -55,6 +55,13 @@ def state_arrays(state: Any) -> dict[str, np.ndarray]:
     return {f.name: getattr(state, f.name) for f in dataclasses.fields(state)}
 
 
+def _copy_arrays(source: Any, target: Any) -> None:
+    """Copy every array of the state ``source`` into the same-named array of ``target``."""
+    targets = state_arrays(target)
+    for name, array in state_arrays(source).items():
+        np.copyto(targets[name], array)
+
+
 class _StateBuffer:
     """A state dataclass whose arrays are views of one contiguous buffer, floating-point ones
     first, so the guard of :meth:`Scene.step` copies and checks it in one pass each.
@@ -174,8 +181,7 @@ class Scene(abc.ABC):
         """
         self._buffer = _StateBuffer(self._initial_state())
         self.state = self._buffer.state
-        self._backup_buffer = _StateBuffer(self.state)
-        self._backup = self._backup_buffer.state
+        self._backup = _StateBuffer(self.state)
         self.time = 0.0
         self.steps = 0
 
@@ -190,26 +196,24 @@ class Scene(abc.ABC):
         """
         dt = _validate.positive("dt", dt, high=1.0)
         if self._buffer.holds(self.state):
-            self._backup_buffer.copy_from(self._buffer)
+            self._backup.copy_from(self._buffer)
         else:  # a caller replaced a state array: copy them one by one
-            backup = state_arrays(self._backup)
-            for name, array in state_arrays(self.state).items():
-                np.copyto(backup[name], array)
+            _copy_arrays(self.state, self._backup.state)
         try:
             self._advance(dt)
             reason = self._divergence()
         except SimulationDiverged:
-            self._restore(state_arrays(self._backup))
+            self._restore(self._backup.state)
             raise
         if reason is not None:
-            self._restore(state_arrays(self._backup))
+            self._restore(self._backup.state)
             raise SimulationDiverged(self.steps, reason)
         self.time += dt
         self.steps += 1
 
-    def _restore(self, backup: dict[str, np.ndarray]) -> None:
-        for name, array in state_arrays(self.state).items():
-            np.copyto(array, backup[name])
+    def _restore(self, backup: Any) -> None:
+        """Copy the state dataclass ``backup`` (of the same layout) into ``self.state``."""
+        _copy_arrays(backup, self.state)
 
     def reset(self) -> None:
         """Return to the initial state at time 0."""
