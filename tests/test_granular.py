@@ -17,7 +17,7 @@ import pytest
 from physim import ConfigError, SimulationDiverged
 from physim.grid import pairs
 from physim.scenes import Granular
-from physim.scenes.granular import Workspace
+from physim.scenes.granular import RENUMBER_STEPS, Workspace, _renumber
 
 from _threads import output_with_threads
 
@@ -170,30 +170,72 @@ def test_prefilled_block_of_4000_comes_to_rest_and_stays(friction):
     assert_at_rest(*settle(4000, friction, 5.0, 5.0))
 
 
+def by_particle(scene: Granular, array: np.ndarray) -> np.ndarray:
+    """The emitted particles' rows of a state array in particle order (row p: particle p), not
+    in the slot order the scene renumbers every RENUMBER_STEPS steps."""
+    n = scene.positions.shape[0]
+    ordered = np.empty_like(array[:n])
+    ordered[scene.state.ids[:n]] = array[:n]
+    return ordered
+
+
 def test_sleeping_pile_stays_put_and_wakes_where_a_falling_particle_hits_it():
     scene, _ = settle(800, 0.1, 4.0, 0.0)
     state, r = scene.state, scene.model.radius
-    asleep = state.asleep.astype(bool)
+    asleep = by_particle(scene, state.asleep).astype(bool)
     assert asleep.mean() > 0.5, "most of the settled pile sleeps"
     # Lift the highest particle 0.5 m straight up and let it fall back onto the sleeping pile.
-    top = int(np.argmax(scene.positions[:, 1]))
-    state.positions[top, 1] += 0.5
-    state.velocities[top] = 0.0
-    state.asleep[top] = 0
+    slot = int(np.argmax(scene.positions[:, 1]))
+    top = int(state.ids[slot])
+    state.positions[slot, 1] += 0.5
+    state.velocities[slot] = 0.0
+    state.asleep[slot] = 0
     state.neighbours_valid[0] = 0
-    start = scene.positions.copy()
+    start = by_particle(scene, scene.positions)
     asleep[top] = False
     slept_throughout = asleep.copy()
-    for _ in range(int(1.0 / DT)):
+    for _ in range(int(1.0 / DT)):  # two renumberings on the way
         scene.step(DT)
-        slept_throughout &= state.asleep.astype(bool)
+        slept_throughout &= by_particle(scene, state.asleep).astype(bool)
         depths = deepest_penetrations(scene.positions, r)
         assert max(depths.values()) <= 0.02 * r, f"penetration {depths}"
+    x = by_particle(scene, scene.positions)
     woken = asleep & ~slept_throughout
     assert woken.sum() >= 3, "the particles it hit woke up"
-    assert np.abs(scene.positions[woken] - start[woken]).max() > 1e-4, "and moved"
-    assert np.array_equal(scene.positions[slept_throughout], start[slept_throughout]), "sleepers do not move"
-    assert scene.positions[top, 1] > start[top, 1] - 0.5 - r, "it landed on the pile, not through it"
+    assert np.abs(x[woken] - start[woken]).max() > 1e-4, "and moved"
+    assert np.array_equal(x[slept_throughout], start[slept_throughout]), "sleepers do not move"
+    assert x[top, 1] > start[top, 1] - 0.5 - r, "it landed on the pile, not through it"
+
+
+def test_renumbering_keeps_every_particle_and_orders_the_slots_in_space():
+    scene = Granular(n_particles=600, prefill=True)
+    scene.place(np.random.default_rng(3).permutation(scene.positions))  # the block, numbered at random
+    for _ in range(RENUMBER_STEPS + 10):  # renumbered once while it settles
+        scene.step(DT)
+    state, n = scene.state, scene.positions.shape[0]
+    assert np.array_equal(np.sort(state.ids[:n]), np.arange(n)) and not np.array_equal(state.ids[:n], np.arange(n))
+    held = state.anchor_partners[:n] >= 0
+    assert held.sum() > 100, "the block sticks: anchors to carry over"
+    names = ("positions", "velocities", "reference_positions", "asleep", "slow_seconds", "rest_positions", "anchors")
+
+    def partner_ids():  # the particle each anchor holds on to, -1 for a free anchor
+        partners = state.anchor_partners[:n]
+        return by_particle(scene, np.where(partners >= 0, state.ids[partners], -1))
+
+    before = {name: by_particle(scene, getattr(state, name)) for name in names}
+    partners_before = partner_ids()
+    _renumber(state, scene.workspace)
+    for name in names:  # no particle moved or changed: only the slots that hold them did
+        assert np.array_equal(by_particle(scene, getattr(state, name)), before[name]), name
+    assert np.array_equal(partner_ids(), partners_before), "every anchor holds on to the same particle"
+    grid = scene.workspace.grid  # slots in the order of the rebuild positions' cells, x first
+    cells = np.floor((state.reference_positions[:n] - grid.origin) / grid.cell_size).astype(np.int64)
+    assert np.all(np.diff(cells[:, 0]) >= 0), "slabs along x"
+    halves = np.array_split(state.positions[:n, 0], 2)
+    assert halves[0].max() <= halves[1].min() + grid.cell_size, "each half of the slots holds one side of the box"
+    for _ in range(RENUMBER_STEPS):  # and the scene steps on from the renumbered state
+        scene.step(DT)
+    assert max(scene.penetrations().values()) <= 0.02 * scene.model.radius
 
 
 def angle_of_repose_degrees(x: np.ndarray) -> float:

@@ -12,6 +12,7 @@ Geometry (the thesis's, SI units)::
 
 Every step runs one pipeline, all of it in Numba kernels::
 
+    "pbd", every RENUMBER_STEPS steps: renumber the particles in space order (``_renumber``)
     emit (counter-based jitter)            -> new particles on the emitter's lower half
     list the awake particles ("pbd": sleepers are skipped by every pass)
     per substep h = dt / substeps:
@@ -144,6 +145,11 @@ STABILIZATION_VISITS = 4
 #: than the work.  Results do not depend on the thread count either way.  (The 2000 pour, ~500
 #: awake, at 2 threads on a quiet machine: 1.85 ms per step from 200 on, 2.35 ms at 1000.)
 PARALLEL_THRESHOLD = 200
+#: Steps between two renumberings of the particles in space order ("pbd", ``_renumber``; the
+#: particles emitted in between are appended in emission order).  With the neighbour-list
+#: rebuild it needs, one adds ~1 ms to its step in the 2000 pour; it is skipped while fewer
+#: than PARALLEL_THRESHOLD particles are awake (one thread then runs the step).
+RENUMBER_STEPS = 30
 #: Sleeping ("pbd", as Box2D's): a particle slower than SLEEP_SPEED radii per second for
 #: SLEEP_SECONDS falls asleep (0.01 m/s, a kinetic energy of 6.5e-5 J at the default radius and
 #: density): it stops moving and acts as an immovable particle until a moving particle comes
@@ -294,6 +300,11 @@ class GranularState:
     anchors : (N, ANCHORS, 3) float64
         x_i - x_j where each of those contacts began sticking (m): static friction holds the
         pair's relative tangential position there (``_update_anchors``).
+    ids : (N,) int64
+        The particle each slot holds: its number in emission order (or in ``place``'s rows).
+        Every array here is in slot order, and the slots are renumbered in space order every
+        RENUMBER_STEPS steps ("pbd", ``_renumber``).
+    steps_since_renumbering : (1,) int64
     """
 
     positions: np.ndarray
@@ -311,6 +322,8 @@ class GranularState:
     rest_positions: np.ndarray
     anchor_partners: np.ndarray
     anchors: np.ndarray
+    ids: np.ndarray
+    steps_since_renumbering: np.ndarray
 
 
 class Workspace:
@@ -1643,6 +1656,33 @@ def parking_positions(model: GranularModel, n: int) -> np.ndarray:
 # The step
 # ----------------------------------------------------------------------------------------------
 
+def _renumber(state: GranularState, workspace: Workspace) -> None:
+    """Renumber the emitted particles in the order of their rebuild positions' grid cells
+    (slabs along x, then y, then z; ties in slot order), so that the particles each thread's
+    part of the awake list holds lie together in space and in memory.
+
+    Split by emission order, half the awake particles' candidates were in the other thread's
+    part: reading the rows the other core had just written cost the 2000 pour ~15% of a step
+    at 2 threads.  Every state array is permuted (``ids`` says which particle a slot holds),
+    the anchors' partners are mapped to their new slots, and the neighbour list is rebuilt, so
+    the result is a function of the state alone (checkpoints reproduce it).
+    """
+    n = int(state.active[0])
+    grid = workspace.grid
+    cells = np.floor((state.reference_positions[:n] - grid.origin) * grid.inv_cell).astype(np.int64)
+    order = np.argsort((cells[:, 0] * grid.dims[1] + cells[:, 1]) * grid.dims[2] + cells[:, 2], kind="stable")
+    slot_of = np.empty(n, dtype=np.int64)
+    slot_of[order] = np.arange(n)
+    for array in (state.positions, state.velocities, state.reference_positions, state.asleep, state.slow_seconds,
+                  state.rest_positions, state.anchors, state.anchor_partners, state.ids):
+        array[:n] = array[order]
+    partners = state.anchor_partners[:n]
+    held = partners >= 0
+    partners[held] = slot_of[partners[held]]
+    state.neighbours_valid[0] = 0
+    workspace.built = False
+
+
 def step(model: GranularModel, state: GranularState, dt: float, workspace: Workspace) -> None:
     """Advance ``state`` by ``dt`` seconds: emit, then ``model.substeps`` substeps.
 
@@ -1661,6 +1701,13 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
             f"substep dt/substeps = {h:.3g} s exceeds the DEM critical time step dt_crit = pi sqrt(m/k) "
             f"= {model.critical_dt:.3g} s (m = {model.mass:.3g} kg, k = {model.stiffness:.3g} N/m); "
             f"use substeps >= {math.ceil(dt / model.critical_dt)}")
+    if model.contact_model == "pbd":
+        state.steps_since_renumbering[0] += 1
+        if state.steps_since_renumbering[0] >= RENUMBER_STEPS:
+            state.steps_since_renumbering[0] = 0
+            active = int(state.active[0])
+            if active - int(state.asleep[:active].sum()) >= PARALLEL_THRESHOLD:
+                _renumber(state, workspace)
     emitted = _emit(state.positions, state.velocities, state.reference_positions, state.active, state.emitter_debt,
                     float(state.emitter_rate[0]), dt, model.radius, model.mass, model.emitter_center,
                     model.emitter_radius, model.emitter_speed, model.emitter_slots, model.seed,
@@ -1831,7 +1878,8 @@ class Granular(Scene):
             reference_positions=positions.copy(), neighbours_valid=np.zeros(1, dtype=np.int64),
             work=np.zeros((work_arrays, n, 3)), integrator_steps=np.zeros(1, dtype=np.int64),
             asleep=np.zeros(n, dtype=np.int64), slow_seconds=np.zeros(n), rest_positions=positions.copy(),
-            anchor_partners=np.full((n, ANCHORS), -1, dtype=np.int64), anchors=np.zeros((n, ANCHORS, 3)))
+            anchor_partners=np.full((n, ANCHORS), -1, dtype=np.int64), anchors=np.zeros((n, ANCHORS, 3)),
+            ids=np.arange(n, dtype=np.int64), steps_since_renumbering=np.zeros(1, dtype=np.int64))
         kinetic, potential = _energies(state.positions, state.velocities, active, m.mass, m.gravity,
                                        m.potential_offset)
         state.energy_budget[0] = kinetic + potential
@@ -1904,12 +1952,13 @@ class Granular(Scene):
     # --- Granular specifics -------------------------------------------------------------------
     @property
     def positions(self) -> np.ndarray:
-        """(n, 3) view of the emitted particles' positions (m)."""
+        """(n, 3) view of the emitted particles' positions (m), in slot order: row k is particle
+        ``state.ids[k]`` ("pbd" renumbers the slots in space order every RENUMBER_STEPS steps)."""
         return self.state.positions[: int(self.state.active[0])]
 
     @property
     def velocities(self) -> np.ndarray:
-        """(n, 3) view of the emitted particles' velocities (m/s)."""
+        """(n, 3) view of the emitted particles' velocities (m/s), in slot order (``positions``)."""
         return self.state.velocities[: int(self.state.active[0])]
 
     @property
@@ -1955,6 +2004,8 @@ class Granular(Scene):
         state.rest_positions[:] = state.positions
         state.anchor_partners[:] = -1
         state.anchors[:] = 0.0
+        state.ids[:] = np.arange(m.n_particles)
+        state.steps_since_renumbering[0] = 0
         np.copyto(state.reference_positions, state.positions)
         self.workspace.built = False
         kinetic, potential = _energies(state.positions, state.velocities, n, m.mass, m.gravity,
