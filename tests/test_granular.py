@@ -194,7 +194,7 @@ def test_sleeping_pile_stays_put_and_wakes_where_a_falling_particle_hits_it():
     start = by_particle(scene, scene.positions)
     asleep[top] = False
     slept_throughout = asleep.copy()
-    for _ in range(int(1.0 / DT)):  # two renumberings on the way
+    for _ in range(int(1.0 / DT)):  # followed by id: the scene may renumber the slots on the way
         scene.step(DT)
         slept_throughout &= by_particle(scene, state.asleep).astype(bool)
         depths = deepest_penetrations(scene.positions, r)

@@ -1662,8 +1662,8 @@ def _renumber(state: GranularState, workspace: Workspace) -> None:
     part of the awake list holds lie together in space and in memory.
 
     Split by emission order, half the awake particles' candidates were in the other thread's
-    part: reading the rows the other core had just written cost the 2000 pour ~15% of a step
-    at 2 threads.  Every state array is permuted (``ids`` says which particle a slot holds),
+    part: reading the rows the other core had just written cost the 2000 pour ~10% of a step
+    at 2 threads (1.47 against 1.34 ms).  Every state array is permuted (``ids`` says which particle a slot holds),
     the anchors' partners are mapped to their new slots, and the neighbour list is rebuilt, so
     the result is a function of the state alone (checkpoints reproduce it).
     """
