@@ -80,7 +80,7 @@ from ..collide import contact_sphere_capsule, contact_sphere_in_aabb, contact_sp
 from ..draw import Boxes, Capsules, DrawList, Spheres
 from ..errors import ConfigError, SimulationDiverged
 from ..grid import (CELL_MARGIN, DENSE_NEIGHBOUR_ROWS, UniformGrid, threads_for, dense_cell,
-                    dense_neighbour_range, move_dense)
+                    dense_neighbour_range, inverse_permutation, move_dense)
 from ..integrators import METHODS, fill_coefficients
 from .base import Scene
 
@@ -1663,16 +1663,20 @@ def _renumber(state: GranularState, workspace: Workspace) -> None:
 
     Split by emission order, half the awake particles' candidates were in the other thread's
     part: reading the rows the other core had just written cost the 2000 pour ~10% of a step
-    at 2 threads (1.47 against 1.34 ms).  Every state array is permuted (``ids`` says which particle a slot holds),
-    the anchors' partners are mapped to their new slots, and the neighbour list is rebuilt, so
-    the result is a function of the state alone (checkpoints reproduce it).
+    at 2 threads (1.47 against 1.34 ms).  Every state array is permuted (``ids`` says which
+    particle a slot holds), the anchors' partners are mapped to their new slots, and the
+    neighbour list is rebuilt, so the result is a function of the state alone (checkpoints
+    reproduce it).
     """
     n = int(state.active[0])
     grid = workspace.grid
-    cells = np.floor((state.reference_positions[:n] - grid.origin) * grid.inv_cell).astype(np.int64)
-    order = np.argsort((cells[:, 0] * grid.dims[1] + cells[:, 1]) * grid.dims[2] + cells[:, 2], kind="stable")
+    if not workspace.built:  # after a load, an undone step or ``place``: the grid may be of older positions
+        grid.build(state.reference_positions)
+    # The neighbour grid holds the rebuild positions sorted by cell (x slowest), ties in slot
+    # order; the parked slots >= n sit in a corner cell.
+    order = grid.sorted_ids[grid.sorted_ids < n]
     slot_of = np.empty(n, dtype=np.int64)
-    slot_of[order] = np.arange(n)
+    inverse_permutation(order, slot_of)
     for array in (state.positions, state.velocities, state.reference_positions, state.asleep, state.slow_seconds,
                   state.rest_positions, state.anchors, state.anchor_partners, state.ids):
         array[:n] = array[order]
