@@ -64,7 +64,7 @@ def scaling(quick: bool) -> None:
             except SimulationDiverged as error:  # drawn as a gap in the curve, and said
                 tqdm.write(f"{model}, N = {n}: {error}")
                 times.append(float("nan"))
-        label = "pbd (8 substeps, 2 iterations)" if model == "pbd" else "dem, ab2 (50 substeps, 100 at 131k)"
+        label = "pbd (6 substeps, 2 iterations)" if model == "pbd" else "dem, ab2 (50 substeps, 100 at 131k)"
         axes.loglog(sizes, times, "o-", label=label)
     axes.axhline(1000.0 / 60.0, color="k", linestyle=":", label="60 steps/s")
     axes.set_xlabel("particles N")
@@ -109,8 +109,9 @@ def energy_drift(options: dict, seconds: float) -> tuple[float, float]:
 
 def accuracy(quick: bool) -> None:
     seconds = 1.0 if quick else 2.0
-    curves = {"pbd, iterations 2": [{"substeps": s, "iterations": 2} for s in ((2, 8) if quick else (2, 4, 8, 16))],
-              "pbd, substeps 8": [{"substeps": 8, "iterations": i} for i in ((1, 4) if quick else (1, 2, 4, 8))]}
+    curves = {"pbd, iterations 2": [{"substeps": s, "iterations": 2}
+                                    for s in ((2, 6) if quick else (2, 4, 6, 8, 16))],
+              "pbd, substeps 6": [{"substeps": 6, "iterations": i} for i in ((1, 4) if quick else (1, 2, 4, 8))]}
     for integrator in DEM_INTEGRATORS:
         curves[f"dem, {integrator}"] = [{"model": "dem", "integrator": integrator, "substeps": s}
                                         for s in ((25, 100) if quick else (25, 50, 100, 200))]

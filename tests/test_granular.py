@@ -17,7 +17,7 @@ import pytest
 from physim import ConfigError, SimulationDiverged
 from physim.grid import pairs
 from physim.scenes import Granular
-from physim.scenes.granular import RENUMBER_STEPS, Workspace, _renumber
+from physim.scenes.granular import CONTACT_POINTS, HOLD_SLACK, RENUMBER_STEPS, Workspace, _renumber, _surrounded
 
 from _threads import output_with_threads
 
@@ -116,6 +116,9 @@ def drop_rebound(model: str, restitution: float, **options) -> float:
 @pytest.mark.parametrize("restitution", [0.5, 0.9])
 @pytest.mark.parametrize("model, options", [
     ("pbd", {}),
+    # Coarse substeps (h = 4.2 ms, ~1.8 cm per substep at impact): a bounce timed from the end of
+    # the substep instead of the impact errs by up to (1 + e) g h / 2 in velocity (-2.1% here).
+    ("pbd", {"substeps": 4}),
     # A stiff spring (contact time 0.36 ms) so gravity does not act noticeably during the
     # contact, resolved by ~65 substeps: the test is of the force law, not of its resolution.
     ("dem", {"integrator": "ab2", "stiffness": 1e8, "substeps": 3000}),
@@ -123,6 +126,27 @@ def drop_rebound(model: str, restitution: float, **options) -> float:
 def test_rebound_height_is_restitution_squared(model, options, restitution):
     apex = drop_rebound(model, restitution, **options)
     assert apex == pytest.approx(restitution ** 2 * 1.0, rel=0.02)
+
+
+@pytest.mark.parametrize("degrees, held_in", [
+    ((0.0, 120.0, 240.0), True),  # a pocket of three
+    ((0.0, 180.0), True),  # a groove between two contacts on opposite sides
+    ((0.0, 175.0), True),  # nearly opposite: within the slack
+    ((0.0, 160.0), False),  # both on one side: it rolls off to the other
+    ((0.0, 50.0, 100.0, 150.0), False),  # a perch on a flank, every contact downhill
+    ((0.0, 90.0, 185.0), True),  # the widest gap 175 degrees
+    ((30.0,), False),
+])
+def test_friction_holds_a_particle_only_if_its_contacts_leave_no_open_side(degrees, held_in):
+    # The contacts' directions seen from above, turned by an arbitrary angle and scaled: a gap
+    # wider than 180 + HOLD_SLACK degrees between neighbouring directions is a side to roll off to.
+    angles = np.radians(np.array(degrees) + 37.0)
+    points = np.zeros((1, CONTACT_POINTS, 2))
+    points[0, :len(degrees)] = 0.07 * np.column_stack([np.cos(angles), np.sin(angles)])
+    gaps = np.diff(np.sort(np.append(np.array(degrees) % 360.0, min(degrees) + 360.0)))
+    assert (gaps.max() <= 180.0 + HOLD_SLACK) == held_in  # the table above, checked by angles
+    slack = math.radians(HOLD_SLACK)
+    assert _surrounded(0, points, len(degrees), -math.cos(slack), math.sin(slack)) == held_in
 
 
 @pytest.mark.parametrize("model", ["pbd", "dem"])

@@ -53,8 +53,9 @@ back there.  Friction measured from the start of each substep instead (Mueller e
 lets the Jacobi passes' small residual slip of every substep add up into a creep that never
 stops; from the anchor the residual is a fixed small offset, as the resting overlap is in the
 normal direction, and a pile comes to rest and sleeps.  The particles do not rotate, so a
-particle on fewer than two supports gets no particle friction: it slides off as a sphere
-would roll off (HOLDING_SUPPORTS).
+particle on fewer than two supports, or whose contacts leave it an open side to roll off to,
+gets no particle friction: it slides off as a sphere would roll off (HOLDING_SUPPORTS,
+HOLD_SLACK).
 
 Why Gauss-Seidel for the post-stabilisation only.  It runs over the few particles an impact
 left overlapping, serially in a fixed order (the same for any thread count), where Gauss-Seidel
@@ -96,8 +97,10 @@ EMITTER_RADIUS = 0.15
 
 MODELS = ("pbd", "dem")
 #: Substeps per step when not given: PBD is stable at 1/60 s with a few, DEM must resolve
-#: every contact (about ten substeps per contact duration with the default stiffness).
-DEFAULT_SUBSTEPS = {"pbd": 8, "dem": 50}
+#: every contact (about ten substeps per contact duration with the default stiffness).  PBD's 6
+#: keep the 20 s pour's deepest overlap at ~1% of r and the rebounds within 0.1% of e^2 h
+#: (``_rebound_speed``); 8 cost a third more (docs/physics/granular.md, "Tenth session").
+DEFAULT_SUBSTEPS = {"pbd": 6, "dem": 50}
 #: Jacobi over-relaxation of the averaged particle-particle corrections (Macklin et al. 2014).
 RELAXATION = 1.5
 #: Verlet-list skin as a fraction of the radius: pairs closer than (2 + SKIN) r are candidates.
@@ -165,18 +168,32 @@ SLEEP_SECONDS = 0.5
 #: moved, now ~600.
 REST_CONFIRMATION = 0.02
 #: Static-friction anchors per particle ("pbd"): the particle contacts that remember where they
-#: began sticking.  Twelve equal spheres can touch one (the kissing number); a contact that
-#: finds no free anchor uses the substep's relative displacement instead.
-ANCHORS = 12
+#: began sticking.  Twelve equal spheres can touch one (the kissing number), but a settling
+#: 4000-particle block never used more than 9 at once (8 in 0.08% of its particle-steps, 9
+#: once); a contact that finds no free anchor uses the substep's relative displacement instead.
+ANCHORS = 8
 #: A particle takes part in particle friction only while it rests on at least this many
 #: supports (particles below it, or obstacles); with fewer its particle contacts are
 #: frictionless (``UNHELD``).  The particles do not rotate: friction would hold one on a single
 #: support like a block on a slope, where a sphere rolls off whatever the friction (a stream
 #: landing on a cylinder's crest stacked into a column up to the emitter, and particles on a
 #: single support at the foot of a pile crept for seconds until they tumbled off).  On two or
-#: more supports it sits in a groove or pocket, where friction holds a sphere too.
+#: more supports it can sit in a groove or pocket, where friction holds a sphere too ...
 HOLDING_SUPPORTS = 2
-#: ``anchor_slots`` mark of the contacts of a particle on fewer than HOLDING_SUPPORTS supports.
+#: ... but only if its contacts hold it in: seen from above, the directions from its centre to
+#: its contact points (particles and obstacles) leave no gap wider than 180 + HOLD_SLACK
+#: degrees, or one of them is straight below it (``_surrounded``).  Otherwise it would roll off
+#: to the open side: a particle on a flank resting on two supports, both on its downhill side,
+#: was held by friction until a neighbour stirred, then fell (seconds after the pile seemed at
+#: rest; docs/physics/granular.md, "Tenth session").  The slack keeps a particle in a groove
+#: between two contacts on nearly opposite sides.
+HOLD_SLACK = 10.0
+#: Contact points the test keeps per particle (a particle with more touches them all around:
+#: equal spheres have at most 12 contacts, plus the obstacles).
+CONTACT_POINTS = 12
+#: A contact point within 0.6 degrees of straight below the centre (sin^2 = 1e-4) holds it alone.
+STRAIGHT_BELOW = 1e-4
+#: ``anchor_slots`` mark of the contacts of a particle without particle friction.
 UNHELD = -2
 #: Obstacle contacts per particle: the container, the two cylinders, the emitter.
 _CONTAINER, _EMITTER = 0, 3
@@ -347,6 +364,9 @@ class Workspace:
         The same for the container, the two cylinders and the emitter.
     previous, pre_velocities : (N, 3) float64
         x and v at the start of the substep (after gravity).
+    contact_points : (N, CONTACT_POINTS, 2) float64
+        The horizontal parts of the directions from each particle to its contact points in the
+        current substep (``_update_anchors``).
     positions_next, velocities_next : (N, 3) float64
         The other buffers of the Jacobi passes.
     mobility : (N,) float64
@@ -391,6 +411,7 @@ class Workspace:
         self.obstacle_lambda = np.zeros((n, N_OBSTACLES), dtype=np.float64)
         self.previous = np.zeros((n, 3), dtype=np.float64)
         self.pre_velocities = np.zeros((n, 3), dtype=np.float64)
+        self.contact_points = np.zeros((n, CONTACT_POINTS, 2), dtype=np.float64)
         self.positions_next = np.zeros((n, 3), dtype=np.float64)
         self.velocities_next = np.zeros((n, 3), dtype=np.float64)
         self.mobility = np.zeros(n, dtype=np.float64)
@@ -591,7 +612,7 @@ def _mark_movers(x, v, reference, awake, count, h, half_skin, movers, touched, n
     2 and the rows its old (valid) row lists 1.  Returns the movers.
 
     The middle, not x: the path then stays within h |v| / 2 of it, inside skin/2 up to
-    skin / h (12 m/s at the defaults; the fall from the emitter reaches 8.4 m/s), where from x
+    skin / h (9 m/s at the defaults; the fall from the emitter reaches 8.4 m/s), where from x
     a particle faster than skin / 2h (6 m/s) would leave the skin within its first substep
     and could pass a partner the list does not hold."""
     moved = 0
@@ -800,28 +821,84 @@ def _predict(x, velocity_source, previous, pre_velocities, awake, bounds, gravit
                 x[i, axis] += h * velocity
 
 
+@numba.njit(cache=True)
+def _horizontal_basis(up):
+    """Two orthonormal vectors perpendicular to the unit vector ``up``, the axes a contact
+    point's direction is seen from above in (zeros for a zero ``up``, no gravity: every contact
+    point then counts as straight below, as friction held every particle on two contacts)."""
+    if up[0] == 0.0 and up[1] == 0.0 and up[2] == 0.0:
+        return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    # cross up with the coordinate axis least aligned with it
+    if abs(up[0]) <= abs(up[1]) and abs(up[0]) <= abs(up[2]):
+        fx, fy, fz = 0.0, up[2], -up[1]
+    elif abs(up[1]) <= abs(up[2]):
+        fx, fy, fz = -up[2], 0.0, up[0]
+    else:
+        fx, fy, fz = up[1], -up[0], 0.0
+    length = math.sqrt(fx * fx + fy * fy + fz * fz)
+    fx, fy, fz = fx / length, fy / length, fz / length
+    return (fx, fy, fz), (up[1] * fz - up[2] * fy, up[2] * fx - up[0] * fz, up[0] * fy - up[1] * fx)
+
+
+@numba.njit(cache=True, inline="always")
+def _surrounded(i, points, count, turn_cos, turn_sin):
+    """Whether the directions ``points[i, :count]`` (seen from above: the horizontal parts of
+    the directions from particle i's centre to its contact points, (N, CONTACT_POINTS, 2))
+    leave no gap wider than 180 + HOLD_SLACK degrees around it.  More than CONTACT_POINTS: True.
+
+    Not surrounded means every point lies within 180 - HOLD_SLACK degrees counterclockwise of
+    the most clockwise one, a: p_a x p_k >= 0 and p_k x q_a > 0, where q_a is p_a turned by
+    180 - HOLD_SLACK degrees (``turn_cos``, ``turn_sin``).  Points within a half-plane are
+    ordered clockwise, so one pass that keeps the more clockwise point finds a; for points
+    all around, the a it ends with fails the test as any would.
+    """
+    if count > points.shape[1]:
+        return True
+    ax, ay = points[i, 0, 0], points[i, 0, 1]
+    for k in range(1, count):
+        kx, ky = points[i, k, 0], points[i, k, 1]
+        if ax * ky - ay * kx < 0.0:  # k is clockwise of a
+            ax, ay = kx, ky
+    qx, qy = turn_cos * ax - turn_sin * ay, turn_sin * ax + turn_cos * ay
+    for k in range(count):
+        kx, ky = points[i, k, 0], points[i, k, 1]
+        if ax * ky - ay * kx < 0.0 or kx * qy - ky * qx <= 0.0:  # (a itself passes)
+            return True
+    return False
+
+
 @numba.njit(cache=True, inline="always")
 def _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partners, anchors, anchor_slots,
-                    supports, gravity, diameter2):
+                    supports, below, points, up, flat_x, flat_y, turn_cos, turn_sin, diameter2):
     """Particle i's static-friction anchors at the predicted positions; returns its particle
-    contacts (``supports``: its obstacle contacts).
+    contacts (``supports``: its obstacle contacts, whose contact points ``points[i, :supports]``
+    holds, ``below``: one of them is straight below; the particle contacts' points are added).
 
     A particle on fewer than HOLDING_SUPPORTS supports (obstacles, and particles not above
-    it: every particle without gravity) keeps no anchors and its candidates are marked
-    UNHELD (frictionless).  Otherwise an anchor whose partner no longer touches i is freed,
+    it: every particle without gravity), or whose contacts do not hold it in (``_surrounded``),
+    keeps no anchors and its candidates are marked UNHELD (frictionless).  Otherwise an anchor
+    whose partner no longer touches i is freed,
     and a touching candidate without one takes a free anchor at x_i - x_j of the start of the
     substep (so in its first substep it acts as the substep's relative displacement, as in
     Mueller et al. 2020).  ``anchor_slots[i]`` gets each candidate's anchor (-1: not touching,
     or no anchor free).  Writes row i only.
     """
     contacts = 0
+    obstacles = supports
     for slot in range(neighbour_counts[i]):
         j = neighbours[i, slot]
         rx, ry, rz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
-        if rx * rx + ry * ry + rz * rz < diameter2:
+        distance2 = rx * rx + ry * ry + rz * rz
+        if distance2 < diameter2:
+            if contacts + obstacles < points.shape[1]:
+                first = -(rx * flat_x[0] + ry * flat_x[1] + rz * flat_x[2])
+                second = -(rx * flat_y[0] + ry * flat_y[1] + rz * flat_y[2])
+                points[i, contacts + obstacles, 0], points[i, contacts + obstacles, 1] = first, second
+                below |= first * first + second * second <= STRAIGHT_BELOW * distance2
             contacts += 1
-            supports += rx * gravity[0] + ry * gravity[1] + rz * gravity[2] <= 0.0  # j not above i
-    if supports < HOLDING_SUPPORTS:
+            supports += rx * up[0] + ry * up[1] + rz * up[2] >= 0.0  # j not above i
+    held_in = below or _surrounded(i, points, contacts + obstacles, turn_cos, turn_sin)
+    if supports < HOLDING_SUPPORTS or not held_in:
         for a in range(ANCHORS):
             anchor_partners[i, a] = -1
         for slot in range(neighbour_counts[i]):
@@ -856,12 +933,13 @@ def _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partner
 
 @numba.njit(parallel=True, cache=True)
 def _count_contacts(x, previous, awake, bounds, neighbours, neighbour_counts, anchor_partners, anchors,
-                    anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules,
-                    emitter_center, emitter_radius):
+                    anchor_slots, contact_points, mobility, up, flat_x, flat_y, height_scale, radius, box_min,
+                    box_max, capsules, emitter_center, emitter_radius):
     """The mobility (relative inverse mass) of every particle at the predicted positions:
     exp(height_scale * height) / (max(c, 1) + OBSTACLE_WEIGHT s) for c particle and s obstacle
     contacts, the height (m) along ``up`` (the unit vector against gravity); and the
-    static-friction anchors of its particle contacts (``_update_anchors``).
+    static-friction anchors of its particle contacts (``_update_anchors``; ``flat_x``,
+    ``flat_y``: ``_horizontal_basis(up)``).
 
     Mass scaling for stacking (after Macklin et al. 2014, section 5.2): in a pair correction a
     particle held by many others or pressed against an obstacle acts heavier and moves less
@@ -874,18 +952,26 @@ def _count_contacts(x, previous, awake, bounds, neighbours, neighbour_counts, an
     ``_fall_asleep``).
     """
     diameter2 = 4.0 * radius * radius
+    turn_cos, turn_sin = -math.cos(math.radians(HOLD_SLACK)), math.sin(math.radians(HOLD_SLACK))
     for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
         for k in range(bounds[part], bounds[part + 1]):
             i = awake[k]
             supports = 0
+            below = False  # a contact point straight below the centre
             for o in range(N_OBSTACLES):
                 if _near_obstacle(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
                                   emitter_center, emitter_radius):
-                    hit, _, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
-                                                  capsules, emitter_center, emitter_radius)
-                    supports += hit
+                    hit, normal, _ = _obstacle_contact(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max,
+                                                       capsules, emitter_center, emitter_radius)
+                    if hit:  # its contact point is r along -normal (N_OBSTACLES < CONTACT_POINTS)
+                        first = -(normal[0] * flat_x[0] + normal[1] * flat_x[1] + normal[2] * flat_x[2])
+                        second = -(normal[0] * flat_y[0] + normal[1] * flat_y[1] + normal[2] * flat_y[2])
+                        contact_points[i, supports, 0], contact_points[i, supports, 1] = first, second
+                        below |= first * first + second * second <= STRAIGHT_BELOW
+                        supports += 1
             contacts = _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partners, anchors,
-                                       anchor_slots, supports, gravity, diameter2)
+                                       anchor_slots, supports, below, contact_points, up, flat_x, flat_y, turn_cos,
+                                       turn_sin, diameter2)
             lift = min(height_scale * (x[i, 0] * up[0] + x[i, 1] * up[1] + x[i, 2] * up[2]), 700.0)
             mobility[i] = math.exp(lift) / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
 
@@ -1007,12 +1093,16 @@ def _project(x, x_next, previous, v, awake, bounds, neighbours, neighbour_counts
 
 
 @numba.njit(cache=True, inline="always")
-def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitution, friction, rest_speed):
+def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitution, friction, rest_speed,
+                             normal_gravity):
     """Velocity change (normal part, friction part) of a contact that was active this substep.
 
     Friction: remove up to mu_k * lambda / h of the tangential velocity (the Coulomb impulse of
     the normal force lambda / h^2 over h).  Restitution: set the normal velocity to -e times the
-    pre-solve one, with e = 0 below ``rest_speed`` = 2 |g| h so resting contacts do not bounce.
+    normal velocity at the time of impact, with e = 0 below ``rest_speed`` = 2 |g| h so resting
+    contacts do not bounce.  ``normal_gravity`` (m/s^2) is the normal part of the contact's
+    relative acceleration in free flight: 0 for a pair (both fall alike), g . n for an
+    obstacle, whose impact time within the substep then matters (``_rebound_speed``).
     """
     vn = vx * nx + vy * ny + vz * nz
     tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
@@ -1021,15 +1111,41 @@ def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitu
     if tangential > 0.0:
         scale = -min(friction * lam / h, tangential) / tangential
         fx, fy, fz = scale * tx, scale * ty, scale * tz
-    e = restitution if -pre_normal > rest_speed else 0.0
-    target = max(-e * pre_normal, 0.0)
+    target = 0.0
+    if -pre_normal > rest_speed:
+        target = max(_rebound_speed(pre_normal, lam, h, restitution, normal_gravity), 0.0)
     return (target - vn) * nx, (target - vn) * ny, (target - vn) * nz, fx, fy, fz
+
+
+@numba.njit(cache=True, inline="always")
+def _rebound_speed(pre_normal, lam, h, restitution, normal_gravity):
+    """Normal velocity (m/s) after a bounce, timed as the symplectic Euler velocities are.
+
+    The prediction's velocity ``pre_normal`` is the free flight's at the middle of the substep
+    (symplectic Euler is the leapfrog scheme with the velocities at half steps), and the
+    predicted position is ``lam`` (m) past the surface.  With a normal acceleration a (m/s^2),
+    the flight crossed the surface a time s before the end of the substep, where
+    a s^2 / 2 + b s = lam with b = -(pre_normal + a h / 2) (the speed at the end); it arrived
+    at u = pre_normal + a (h/2 - s) and leaves at -e u, which the middle of the substep, the
+    time the velocity stands for, sees as -e u + a (s - h/2).  Taking -e pre_normal instead
+    errs by (1 + e) a (h/2 - s): rebounds from drops of 0.7 m and 1 m with e = 0.3 to 0.9 were
+    -2.9% to +2.3% off e^2 h at 4-12 substeps, now within 0.13%.  For a = 0 (a pair) it is
+    -e pre_normal exactly.  (Only a particle touching no other particle gets a = g . n: the
+    estimate of s needs the free flight, and in a pile the obstacle's lambda holds the pushes
+    of the particles above.)
+    """
+    if normal_gravity == 0.0:
+        return -restitution * pre_normal
+    b = -(pre_normal + 0.5 * normal_gravity * h)
+    s = min(2.0 * lam / (b + math.sqrt(max(b * b + 2.0 * normal_gravity * lam, 0.0))), h)
+    impact = pre_normal + normal_gravity * (0.5 * h - s)
+    return -restitution * impact + normal_gravity * (s - 0.5 * h)
 
 
 @numba.njit(parallel=True, cache=True)
 def _solve_velocities(x, v, v_next, pre_velocities, awake, bounds, neighbours, neighbour_counts, pair_lambda,
-                      obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed, box_min,
-                      box_max, capsules, emitter_center, emitter_radius):
+                      obstacle_lambda, anchor_slots, mobility, gravity, radius, h, restitution, friction, rest_speed,
+                      box_min, box_max, capsules, emitter_center, emitter_radius):
     """Jacobi velocity pass from ``v`` into ``v_next`` over the contacts active in this substep.
 
     Both particles of a contact take the same shares as in the position pass, and the sum is
@@ -1057,7 +1173,7 @@ def _solve_velocities(x, v, v_next, pre_velocities, awake, bounds, neighbours, n
                               + (pre_velocities[i, 2] - pre_velocities[j, 2]) * nz)
                 dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
                     nx, ny, nz, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], pre_normal, lam, h,
-                    restitution, 0.0 if anchor_slots[i, slot] == UNHELD else friction, rest_speed)
+                    restitution, 0.0 if anchor_slots[i, slot] == UNHELD else friction, rest_speed, 0.0)
                 share = mobility_i / (mobility_i + mobility[j])
                 ax += share * (dnx + dfx)
                 ay += share * (dny + dfy)
@@ -1065,6 +1181,7 @@ def _solve_velocities(x, v, v_next, pre_velocities, awake, bounds, neighbours, n
                 found += 1
             scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
             wx, wy, wz = v[i, 0] + scale * ax, v[i, 1] + scale * ay, v[i, 2] + scale * az
+            free_flight = 1.0 if found == 0 else 0.0  # touching no particle: it flew freely into the obstacles
             for o in range(N_OBSTACLES):
                 lam = obstacle_lambda[i, o]
                 if lam <= 0.0:
@@ -1074,7 +1191,8 @@ def _solve_velocities(x, v, v_next, pre_velocities, awake, bounds, neighbours, n
                 nx, ny, nz = normal
                 pre_normal = pre_velocities[i, 0] * nx + pre_velocities[i, 1] * ny + pre_velocities[i, 2] * nz
                 dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
-                    nx, ny, nz, wx, wy, wz, pre_normal, lam, h, restitution, friction, rest_speed)
+                    nx, ny, nz, wx, wy, wz, pre_normal, lam, h, restitution, friction, rest_speed,
+                    free_flight * (gravity[0] * nx + gravity[1] * ny + gravity[2] * nz))
                 wx, wy, wz = wx + dnx + dfx, wy + dny + dfy, wz + dnz + dfz
             v_next[i, 0], v_next[i, 1], v_next[i, 2] = wx, wy, wz
 
@@ -1239,11 +1357,11 @@ def _fall_asleep(x, v, x_next, v_next, previous, pre_velocities, mobility, awake
 
 @numba.njit(cache=True)
 def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, members, obstacle_lambda,
-                  neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors, anchor_slots, reference,
-                  awake, awake_count, asleep, slow_seconds, listed, epoch, fits, cutoff2, origin, inv_cell, dims,
-                  cell_start, sorted_ids, sorted_positions, gravity, radius, restitution, friction,
-                  static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h, iterations, first,
-                  substeps, half_skin, fresh_list, sleep_speed2, sleepers, bounds, threads):
+                  neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors, anchor_slots,
+                  contact_points, reference, awake, awake_count, asleep, slow_seconds, listed, epoch, fits, cutoff2,
+                  origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions, gravity, radius, restitution,
+                  friction, static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h,
+                  iterations, first, substeps, half_skin, fresh_list, sleep_speed2, sleepers, bounds, threads):
     """Run substeps ``first..substeps-1`` over the awake particles; return the first one that
     needs a new neighbour list (``fits[0]`` = 0 when it needs wider rows).
 
@@ -1254,6 +1372,7 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
     """
     g = math.sqrt(gravity[0] ** 2 + gravity[1] ** 2 + gravity[2] ** 2)
     up = (-gravity[0] / g, -gravity[1] / g, -gravity[2] / g) if g > 0.0 else (0.0, 0.0, 0.0)
+    flat_x, flat_y = _horizontal_basis(up)
     height_scale = math.log(HEIGHT_RATIO) / (2.0 * radius)
     rest_speed = 2.0 * g * h
     pending = False  # the latest velocities are in v_next
@@ -1272,8 +1391,8 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
         parts = _balance(awake, count, neighbour_counts, bounds, threads)
         _predict(x, velocity, previous, pre_velocities, awake, parts, gravity, h)
         _count_contacts(x, previous, awake, parts, neighbours, neighbour_counts, anchor_partners, anchors,
-                        anchor_slots, mobility, gravity, up, height_scale, radius, box_min, box_max, capsules,
-                        emitter_center, emitter_radius)
+                        anchor_slots, contact_points, mobility, up, flat_x, flat_y, height_scale, radius, box_min,
+                        box_max, capsules, emitter_center, emitter_radius)
         source, target = x, x_next
         for iteration in range(iterations):
             _project(source, target, previous, v, awake, parts, neighbours, neighbour_counts, pair_lambda,
@@ -1283,8 +1402,8 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
         if iterations % 2 == 1:
             _copy_rows(x_next, x, awake, count)
         _solve_velocities(x, v, v_next, pre_velocities, awake, parts, neighbours, neighbour_counts, pair_lambda,
-                          obstacle_lambda, anchor_slots, mobility, radius, h, restitution, friction, rest_speed,
-                          box_min, box_max, capsules, emitter_center, emitter_radius)
+                          obstacle_lambda, anchor_slots, mobility, gravity, radius, h, restitution, friction,
+                          rest_speed, box_min, box_max, capsules, emitter_center, emitter_radius)
         if restitution > 0.0:
             _rebound_positions(x, pre_velocities, awake, parts, obstacle_lambda, radius, restitution, rest_speed,
                                box_min, box_max, capsules, emitter_center, emitter_radius)
@@ -1299,9 +1418,9 @@ def _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, dept
 
 @numba.njit(cache=True)
 def _pbd_run(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, members, obstacle_lambda,
-             neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors, anchor_slots, reference, awake,
-             awake_count, asleep, slow_seconds, listed, epoch, fits, movers, touched, n, cutoff2, origin,
-             inv_cell, dims, limit, cell_of, cell_start, sorted_ids, sorted_positions, slot_of, gravity, radius,
+             neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors, anchor_slots, contact_points,
+             reference, awake, awake_count, asleep, slow_seconds, listed, epoch, fits, movers, touched, n, cutoff2,
+             origin, inv_cell, dims, limit, cell_of, cell_start, sorted_ids, sorted_positions, slot_of, gravity, radius,
              restitution, friction, static_friction, box_min, box_max, capsules, emitter_center, emitter_radius, h,
              iterations, first, substeps, half_skin, fresh_list, sleep_speed2, bounds, threads):
     """Run substeps ``first..substeps-1`` (``_pbd_substeps``), refreshing the neighbour list
@@ -1316,11 +1435,11 @@ def _pbd_run(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, m
     while True:
         done = _pbd_substeps(x, v, x_next, v_next, previous, pre_velocities, mobility, depths, members,
                              obstacle_lambda, neighbours, neighbour_counts, pair_lambda, anchor_partners, anchors,
-                             anchor_slots, reference, awake, awake_count, asleep, slow_seconds, listed, epoch[0],
-                             fits, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions,
-                             gravity, radius, restitution, friction, static_friction, box_min, box_max, capsules,
-                             emitter_center, emitter_radius, h, iterations, done, substeps, half_skin, fresh,
-                             sleep_speed2, awake_count[0] < n, bounds, threads)
+                             anchor_slots, contact_points, reference, awake, awake_count, asleep, slow_seconds,
+                             listed, epoch[0], fits, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids,
+                             sorted_positions, gravity, radius, restitution, friction, static_friction, box_min,
+                             box_max, capsules, emitter_center, emitter_radius, h, iterations, done, substeps,
+                             half_skin, fresh, sleep_speed2, awake_count[0] < n, bounds, threads)
         if done == substeps or fits[0] == 0:
             return done
         status = _refresh(x, v, reference, awake, awake_count[0], n, asleep, h, half_skin, movers, touched,
@@ -1762,7 +1881,8 @@ def _run_substeps(model, state, workspace, n, h, first, half_skin, fresh) -> int
         grid = w.grid
         return _pbd_run(x, v, w.positions_next, w.velocities_next, w.previous, w.pre_velocities, w.mobility,
                         w.depths, w.members, w.obstacle_lambda, w.neighbours, w.neighbour_counts, w.pair_lambda,
-                        state.anchor_partners, state.anchors, w.anchor_slots, state.reference_positions, w.awake,
+                        state.anchor_partners, state.anchors, w.anchor_slots, w.contact_points,
+                        state.reference_positions, w.awake,
                         w.awake_count, state.asleep, state.slow_seconds, w.listed, w.epoch, w.fits, w.movers,
                         w.touched, n, w.cutoff2, *grid.update_arrays,
                         model.gravity, model.radius, model.restitution, model.friction, model.static_friction,
