@@ -1181,7 +1181,6 @@ def _solve_velocities(x, v, v_next, pre_velocities, awake, bounds, neighbours, n
                 found += 1
             scale = min(1.0, RELAXATION / found) if found > 0 else 0.0
             wx, wy, wz = v[i, 0] + scale * ax, v[i, 1] + scale * ay, v[i, 2] + scale * az
-            free_flight = 1.0 if found == 0 else 0.0  # touching no particle: it flew freely into the obstacles
             for o in range(N_OBSTACLES):
                 lam = obstacle_lambda[i, o]
                 if lam <= 0.0:
@@ -1190,9 +1189,10 @@ def _solve_velocities(x, v, v_next, pre_velocities, awake, bounds, neighbours, n
                                                  capsules, emitter_center, emitter_radius)
                 nx, ny, nz = normal
                 pre_normal = pre_velocities[i, 0] * nx + pre_velocities[i, 1] * ny + pre_velocities[i, 2] * nz
+                # touching no particle, it flew freely into the obstacle: its bounce is timed (_rebound_speed)
+                fall = gravity[0] * nx + gravity[1] * ny + gravity[2] * nz if found == 0 else 0.0
                 dnx, dny, dnz, dfx, dfy, dfz = _contact_velocity_change(
-                    nx, ny, nz, wx, wy, wz, pre_normal, lam, h, restitution, friction, rest_speed,
-                    free_flight * (gravity[0] * nx + gravity[1] * ny + gravity[2] * nz))
+                    nx, ny, nz, wx, wy, wz, pre_normal, lam, h, restitution, friction, rest_speed, fall)
                 wx, wy, wz = wx + dnx + dfx, wy + dny + dfy, wz + dnz + dfz
             v_next[i, 0], v_next[i, 1], v_next[i, 2] = wx, wy, wz
 
