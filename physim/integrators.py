@@ -393,7 +393,7 @@ def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0
     if not isinstance(accel, numba.core.registry.CPUDispatcher):
         raise ConfigError(f"accel must be a numba.njit function accel(x, v, t, out) (got {type(accel).__name__})")
     dt = _validate.positive("dt", dt)
-    n_steps = _validate.integer("n_steps", n_steps, low=0)
+    n_steps = _validate.integer("n_steps", n_steps, low=0, high=_validate.MAX_STEPS)
     t0 = _validate.number("t0", t0)
     if not isinstance(args, tuple):
         raise ConfigError(f"args must be a tuple (got {type(args).__name__})")

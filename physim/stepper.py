@@ -50,7 +50,9 @@ class FixedStepper:
     def advance(self, elapsed_seconds: float, step_fn: Callable[[float], object]) -> float:
         """Add ``elapsed_seconds`` of real time, run the whole steps due, return alpha in [0, 1).
 
-        ``step_fn(dt)`` is called once per step.
+        ``step_fn(dt)`` is called once per step.  Any finite ``elapsed_seconds >= 0`` is taken:
+        what exceeds ``max_steps_per_frame`` steps is dropped, and the accumulator keeps less
+        than one step.
         """
         elapsed = _validate.number("elapsed_seconds", elapsed_seconds, low=0.0)
         self.accumulator += elapsed
@@ -61,12 +63,14 @@ class FixedStepper:
             steps += 1
         self.total_steps += steps
         if self.accumulator >= self.dt:
-            # Clamped: keep only the fraction of a step, drop the backlog.
-            # Keep only the fraction of a step; the tolerance stops 0.96 / 0.01 = 95.999...
-            # from leaving a whole step behind.
-            whole = math.floor(self.accumulator / self.dt + 1e-9)
-            self.dropped_seconds += whole * self.dt
-            self.accumulator = max(self.accumulator - whole * self.dt, 0.0)
+            # Clamped: keep only the fraction of a step (fmod is exact, whatever the backlog's
+            # size), drop the rest.  A remainder within 1e-9 steps of a whole step is a whole
+            # step lost to rounding (0.96 s / 0.01 s = 95.999...): it is dropped too.
+            remainder = math.fmod(self.accumulator, self.dt)
+            if remainder > self.dt * (1.0 - 1e-9):
+                remainder = 0.0
+            self.dropped_seconds += self.accumulator - remainder
+            self.accumulator = remainder
         return min(max(self.accumulator / self.dt, 0.0), 1.0 - 1e-12)
 
     def reset(self) -> None:

@@ -43,8 +43,8 @@ def test_number_accepts_numpy_scalars_and_bounds():
 @pytest.mark.parametrize("value, kwargs, match", [
     (2.0, {}, r"^n must be an integer \(got 2.0\)"),
     (True, {}, r"^n must be an integer \(got True\)"),
-    (0, {"low": 1}, r"^n must be an integer in \[1, inf\] \(got 0\)"),
-    (9, {"high": 8}, r"^n must be an integer in \[-inf, 8\] \(got 9\)"),
+    (0, {"low": 1}, r"^n must be an integer in \[1, 2\*\*63 - 1\] \(got 0\)"),
+    (9, {"high": 8}, r"^n must be an integer in \[-2\*\*63, 8\] \(got 9\)"),
 ])
 def test_integer_rejects(value, kwargs, match):
     with pytest.raises(ConfigError, match=match):

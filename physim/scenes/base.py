@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import _validate
 from ..draw import DrawList
-from ..errors import SimulationDiverged
+from ..errors import ConfigError, SimulationDiverged
 
 
 #: Byte alignment of each array in a state buffer (a cache line).
@@ -186,15 +186,19 @@ class Scene(abc.ABC):
         self.steps = 0
 
     def step(self, dt: float) -> None:
-        """Advance the scene by ``dt`` seconds (0 < dt <= 1 s).
+        """Advance the scene by ``dt`` seconds (``MIN_STEP`` = 1e-9 s <= dt <= 1 s).
 
         Raises
         ------
+        ConfigError
+            If ``dt`` is out of range or the scene cannot take it (nothing has changed then).
         SimulationDiverged
-            If the new state is not finite or breaks the scene's documented bound.  The
-            state from before this call is restored, so ``scene.state`` stays readable.
+            If the new state is not finite, breaks the scene's documented bound, or the step
+            failed on a value it computed.  The state from before this call is restored (as it
+            is after any exception inside the step), so ``scene.state`` stays readable.
         """
-        dt = _validate.positive("dt", dt, high=1.0)
+        dt = _validate.number("dt", dt, low=_validate.MIN_STEP, high=1.0)
+        self._check_step(dt)
         if self._buffer.holds(self.state):
             self._backup.copy_from(self._buffer)
         else:  # a caller replaced a state array: copy them one by one
@@ -205,11 +209,36 @@ class Scene(abc.ABC):
         except SimulationDiverged:
             self._restore(self._backup.state)
             raise
+        except (ArithmeticError, ValueError) as error:
+            # A value the step computed was unusable (a division by zero, an overflow, a
+            # kernel's own check): that is a divergence, and the half-stepped state is undone.
+            self._restore(self._backup.state)
+            raise SimulationDiverged(self.steps, "the step failed", f"{type(error).__name__}: {error}") from error
+        except BaseException:  # a bug or an interrupt: undo the half-step, then let it through
+            self._restore(self._backup.state)
+            raise
         if reason is not None:
             self._restore(self._backup.state)
             raise SimulationDiverged(self.steps, reason)
         self.time += dt
         self.steps += 1
+
+    def _check_step(self, dt: float) -> None:
+        """Raise ConfigError if this scene cannot take a step of ``dt`` seconds (before anything
+        changes).  Default: any dt the base class accepts."""
+
+    def _check_state(self) -> None:
+        """Raise ConfigError unless ``self.state`` is one a step can start from.
+
+        :meth:`load` calls it on the arrays read from a file, so it must check everything a
+        kernel trusts: indices within their arrays, counts within capacity, flags being flags.
+        The default checks what every step result satisfies: :meth:`_divergence` finds nothing
+        (finite, within the scene's physical bound).  Subclasses add their index and range
+        checks and call ``super()``.
+        """
+        reason = self._divergence()
+        if reason is not None:
+            raise ConfigError(f"the state is not one a step can start from: {reason}")
 
     def _restore(self, backup: Any) -> None:
         """Copy the state dataclass ``backup`` (of the same layout) into ``self.state``."""

@@ -1580,8 +1580,8 @@ def _per_kind(name: str, value: object, *, low: float = 0.0) -> list[float]:
     return [number, number, number]
 
 
-def _point(name: str, value: object) -> list[float]:
-    return [float(c) for c in _validate.vector(name, value)]
+def _point(name: str, value: object, max_norm: float = _validate.MAX_COORDINATE) -> list[float]:
+    return [float(c) for c in _validate.vector(name, value, max_norm=max_norm)]
 
 
 def _colliders(value: object) -> list[dict]:
@@ -1602,7 +1602,8 @@ def _colliders(value: object) -> list[dict]:
         item: dict[str, Any] = {"type": kind}
         for key in keys:
             if key == "radius":
-                item[key] = _validate.positive(f"{name}['radius']", collider[key])
+                item[key] = _validate.number(f"{name}['radius']", collider[key], low=_validate.MIN_LENGTH,
+                                             high=_validate.MAX_COORDINATE)
             else:
                 item[key] = _point(f"{name}[{key!r}]", collider[key])
         if kind == "box" and any(lo >= hi for lo, hi in zip(item["min"], item["max"])):
@@ -1693,10 +1694,10 @@ class Cloth(Scene):
                  seed: int = 0) -> None:
         nx = _validate.integer("nx", nx, low=2, high=1024)
         ny = _validate.integer("ny", ny, low=1, high=1024)
-        spacing = _validate.positive("spacing", spacing, high=100.0)
+        spacing = _validate.number("spacing", spacing, low=_validate.MIN_LENGTH, high=100.0)
         model = _validate.choice("model", model, MODELS)
         layout = _validate.choice("layout", layout, LAYOUTS)
-        if pinned not in PINS:
+        if not (pinned is None or isinstance(pinned, str)) or pinned not in PINS:
             raise ConfigError(f"pinned must be 'pole', 'corners' or None (got {pinned!r})")
         if pinned == "pole" and layout != "flag":
             raise ConfigError("pinned='pole' needs layout='flag' (the flag hangs from the pole)")
@@ -1705,9 +1706,8 @@ class Cloth(Scene):
             raise ConfigError(f"thickness must be below the shortest rest length, the spacing {spacing:g} m "
                               f"(got {thickness:g})")
         substeps = DEFAULT_SUBSTEPS[model] if substeps is None else substeps
-        for name, flag in (("ground", ground), ("self_collision", self_collision)):
-            if not isinstance(flag, (bool, np.bool_)):
-                raise ConfigError(f"{name} must be True or False (got {flag!r})")
+        ground = _validate.flag("ground", ground)
+        self_collision = _validate.flag("self_collision", self_collision)
         pole_height = _validate.positive("pole_height", pole_height, high=1000.0)
         if layout == "flag" and ground and pole_height - (ny - 1) * spacing <= 0.5 * thickness:
             raise ConfigError(f"pole_height must exceed the flag's height {(ny - 1) * spacing:g} m plus half the "
@@ -1722,7 +1722,7 @@ class Cloth(Scene):
             "stiffness": _per_kind("stiffness", stiffness),
             "damping": _per_kind("damping", damping),
             "linear_damping": _validate.number("linear_damping", linear_damping, low=0.0, high=1e3),
-            "wind": _point("wind", wind),
+            "wind": _point("wind", wind, _validate.MAX_WIND_SPEED),
             "gust_strength": _validate.number("gust_strength", gust_strength, low=0.0, high=2.0),
             "gust_frequency": _validate.number("gust_frequency", gust_frequency, low=0.0, high=100.0),
             "air_density": _validate.number("air_density", air_density, low=0.0, high=1e4),
@@ -1737,7 +1737,7 @@ class Cloth(Scene):
             "colliders": _colliders(colliders),
             "self_collision": bool(self_collision), "thickness": thickness,
             "self_friction": _validate.number("self_friction", self_friction, low=0.0, high=1.0),
-            "gravity": _point("gravity", gravity),
+            "gravity": _point("gravity", gravity, _validate.MAX_ACCELERATION),
             "seed": _validate.integer("seed", seed, low=0),
         }
         self.model, self._initial = build_cloth(self.params)
@@ -1769,6 +1769,20 @@ class Cloth(Scene):
             longest = max(np.linalg.norm(np.diff(grid, axis=axis), axis=2).max() for axis in (0, 1))
             return f"an edge is stretched {longest / self.params['spacing'] - 1.0:.3g} times its rest length"
         return None
+
+    def _check_state(self) -> None:
+        """Positions within MAX_COORDINATE, the wind within MAX_WIND_SPEED, the gust clock and the
+        springs' integrator history of a state read from a file; then the base checks (finite,
+        no particle above MAX_SPEED, no edge overstretched)."""
+        st = self.state
+        check = _validate.state_values
+        check("state/positions", st.positions, low=-_validate.MAX_COORDINATE, high=_validate.MAX_COORDINATE)
+        if not float(np.linalg.norm(st.wind)) <= _validate.MAX_WIND_SPEED:
+            raise ConfigError(f"state/wind must have a norm <= {_validate.MAX_WIND_SPEED:g} m/s (got {st.wind.tolist()})")
+        check("state/clock", st.clock, low=0.0, high=_validate.MAX_STEPS)
+        check("state/work", st.work, low=-_validate.MAX_HISTORY, high=_validate.MAX_HISTORY)
+        check("state/count", st.count, low=0, high=_validate.MAX_STEPS)
+        super()._check_state()
 
     def energy(self) -> dict[str, float]:
         """Kinetic, potential (gravity + elastic) and total energy in J.
@@ -1830,4 +1844,4 @@ class Cloth(Scene):
 
     @wind.setter
     def wind(self, value) -> None:
-        np.copyto(self.state.wind, _validate.vector("wind", value))
+        np.copyto(self.state.wind, _validate.vector("wind", value, max_norm=_validate.MAX_WIND_SPEED))

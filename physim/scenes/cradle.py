@@ -511,9 +511,11 @@ def build_cradle(n_balls: int = 5, radius: float = 0.2, mass=3.0, rod_length: fl
     :class:`NewtonsCradle` for the parameters.
     """
     n_balls = _validate.integer("n_balls", n_balls, low=1, high=10_000)
-    radius = _validate.positive("radius", radius, high=100.0)
+    radius = _validate.number("radius", radius, low=_validate.MIN_LENGTH, high=100.0)
     if isinstance(mass, (list, tuple, np.ndarray)):
-        masses = np.array([_validate.positive("mass", m, high=1e6) for m in np.asarray(mass).ravel().tolist()])
+        if isinstance(mass, np.ndarray) and mass.ndim != 1:
+            raise ConfigError(f"mass must be one number or a list of n_balls={n_balls} numbers (got shape {mass.shape})")
+        masses = np.array([_validate.positive(f"mass[{k}]", m, high=1e6) for k, m in enumerate(list(mass))])
         if masses.shape != (n_balls,):
             raise ConfigError(f"mass must be one number or a list of n_balls={n_balls} numbers "
                               f"(got {masses.shape[0]})")
@@ -692,6 +694,23 @@ class NewtonsCradle(Scene):
         if after > 1.01 * before + self.model.energy_slack:
             return f"total energy rose from {before:.6g} J to {after:.6g} J in one step"
         return None
+
+    def _check_state(self) -> None:
+        """Counts and the multistep history's bookkeeping of a state read from a file, angles
+        and angular velocities within physical reach; then the finite check (the energy-rise
+        bound compares two steps, so it has nothing to say about one state)."""
+        st = self.state
+        check = _validate.state_values
+        check("state/angles", st.angles, low=-_validate.MAX_COORDINATE, high=_validate.MAX_COORDINATE)
+        reach = _validate.MAX_SPEED / self.model.length  # rad/s of a ball at MAX_SPEED
+        check("state/angular_velocities", st.angular_velocities, low=-reach, high=reach)
+        check("state/impacts", st.impacts, low=0, high=_validate.MAX_STEPS)
+        check("state/history_count", st.history_count, low=0, high=_validate.MAX_STEPS)
+        check("state/history_step", st.history_step, low=0.0, high=1.0)
+        check("state/history", st.history, low=-_validate.MAX_HISTORY, high=_validate.MAX_HISTORY)
+        reason = Scene._divergence(self)
+        if reason is not None:
+            raise ConfigError(f"the state is not one a step can start from: {reason}")
 
     def draw(self) -> DrawList:
         """Frame (posts and two beams), the two strings of each ball, and the balls."""

@@ -118,6 +118,10 @@ WIDER_ROWS, UNUSABLE = -1, -2
 #: (2 + SKIN) r (1 + CELL_MARGIN): 164^3 cells at 1 cm (the process grows by ~100 MB), and
 #: 8x as many for each halving of r (5 mm: ~1 GB and 3 s to build, 2 mm: 12 GB and 40 s).
 MIN_RADIUS = 0.01
+#: Largest density (kg/m^3, four times osmium's) and DEM spring constant (N/m): beyond them the
+#: energies of a full box leave what float64 sums resolve, and the DEM substep would be ~1 ns.
+MAX_DENSITY = 1.0e5
+MAX_STIFFNESS = 1.0e12
 #: Gap (fraction of the radius) between a new particle and the emitter / its lattice neighbours.
 GAP = 0.1
 #: A step whose kinetic + gravitational energy exceeds this multiple of the energy the
@@ -1668,7 +1672,7 @@ def build_granular(n_particles: int = 2000, radius: float = 0.05, density: float
     """Validate the parameters and build the frozen :class:`GranularModel` (see :class:`Granular`)."""
     n_particles = _validate.integer("n_particles", n_particles, low=1, high=10_000_000)
     radius = _validate.number("radius", radius, low=MIN_RADIUS, high=0.5)
-    density = _validate.positive("density", density)
+    density = _validate.positive("density", density, high=MAX_DENSITY)
     restitution = _validate.number("restitution", restitution, low=0.0, high=1.0)
     friction = _validate.number("friction", friction, low=0.0, high=10.0)
     static_friction = friction if static_friction is None else _validate.number(
@@ -1678,9 +1682,9 @@ def build_granular(n_particles: int = 2000, radius: float = 0.05, density: float
     substeps = DEFAULT_SUBSTEPS[model] if substeps is None else _validate.integer(
         "substeps", substeps, low=1, high=100_000)
     iterations = _validate.integer("iterations", iterations, low=1, high=1000)
-    stiffness = _validate.positive("stiffness", stiffness)
+    stiffness = _validate.positive("stiffness", stiffness, high=MAX_STIFFNESS)
     emitter_speed = _validate.number("emitter_speed", emitter_speed, low=0.0, high=100.0)
-    gravity = _validate.vector("gravity", gravity)
+    gravity = _validate.vector("gravity", gravity, max_norm=_validate.MAX_ACCELERATION)
     seed = _validate.integer("seed", seed, low=0, high=2**63 - 1)
 
     mass = density * 4.0 / 3.0 * math.pi * radius ** 3
@@ -1806,6 +1810,16 @@ def _renumber(state: GranularState, workspace: Workspace) -> None:
     workspace.built = False
 
 
+def check_dt(model: GranularModel, dt: float) -> None:
+    """Raise ConfigError if the ``"dem"`` substep dt / substeps exceeds ``model.critical_dt``."""
+    h = dt / model.substeps
+    if model.contact_model == "dem" and h > model.critical_dt:
+        raise ConfigError(
+            f"dt: the substep dt/substeps = {h:.3g} s exceeds the DEM critical time step dt_crit = pi sqrt(m/k) "
+            f"= {model.critical_dt:.3g} s (m = {model.mass:.3g} kg, k = {model.stiffness:.3g} N/m); "
+            f"use substeps >= {math.ceil(dt / model.critical_dt)}")
+
+
 def step(model: GranularModel, state: GranularState, dt: float, workspace: Workspace) -> None:
     """Advance ``state`` by ``dt`` seconds: emit, then ``model.substeps`` substeps.
 
@@ -1818,12 +1832,8 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
         When a particle's rebuild position is beyond the grid's reach (only a diverging step
         flings one that far; the state is then half-stepped: ``Granular.step`` restores it).
     """
+    check_dt(model, dt)
     h = dt / model.substeps
-    if model.contact_model == "dem" and h > model.critical_dt:
-        raise ConfigError(
-            f"substep dt/substeps = {h:.3g} s exceeds the DEM critical time step dt_crit = pi sqrt(m/k) "
-            f"= {model.critical_dt:.3g} s (m = {model.mass:.3g} kg, k = {model.stiffness:.3g} N/m); "
-            f"use substeps >= {math.ceil(dt / model.critical_dt)}")
     if model.contact_model == "pbd":
         state.steps_since_renumbering[0] += 1
         if state.steps_since_renumbering[0] >= RENUMBER_STEPS:
@@ -1971,9 +1981,7 @@ class Granular(Scene):
                                     substeps=substeps, iterations=iterations, stiffness=stiffness,
                                     emitter_speed=emitter_speed, gravity=gravity, seed=seed)
         self._initial_rate = _validate.number("emitter_rate", emitter_rate, low=0.0, high=1.0e6)
-        if not isinstance(prefill, (bool, np.bool_)):
-            raise ConfigError(f"prefill must be True or False (got {prefill!r})")
-        self._prefill = bool(prefill)
+        self._prefill = _validate.flag("prefill", prefill)
         m = self.model
         self.params = {
             "n_particles": m.n_particles, "radius": m.radius, "density": float(density),
@@ -2016,6 +2024,55 @@ class Granular(Scene):
         except _Escaped as escaped:  # the base class restores the state from before the step
             raise SimulationDiverged(self.steps, "a particle left the neighbour grid's reach", str(escaped)) from None
 
+    def _check_step(self, dt: float) -> None:
+        check_dt(self.model, dt)
+
+    def _check_state(self) -> None:
+        """The counts, flags, indices and the particle numbering of a state read from a file,
+        the emitted particles inside the box (grown by one radius: contacts overlap a little; a
+        "dem" rest position may stay parked)
+        and the parked slots where :func:`parking_positions` puts them; then the base checks."""
+        m, st = self.model, self.state
+        n_total = m.n_particles
+        check = _validate.state_values
+        check("state/active", st.active, low=0, high=n_total)
+        n = int(st.active[0])
+        check("state/emitter_rate", st.emitter_rate, low=0.0, high=1.0e6)
+        check("state/emitter_debt", st.emitter_debt, low=0.0, high=float(m.emitter_slots))
+        check("state/neighbours_valid", st.neighbours_valid, allowed=(0, 1))
+        check("state/integrator_steps", st.integrator_steps, low=0, high=_validate.MAX_STEPS)
+        check("state/asleep", st.asleep, allowed=(0, 1))
+        check("state/slow_seconds", st.slow_seconds, low=0.0, high=_validate.MAX_STEPS)
+        check("state/anchor_partners", st.anchor_partners[:n], low=-1, high=n - 1)
+        check("state/anchor_partners", st.anchor_partners[n:], allowed=(-1,))
+        if np.any(st.anchor_partners[:n] == np.arange(n)[:, None]):
+            raise ConfigError("state/anchor_partners must not hold a particle as its own partner")
+        check("state/anchors", st.anchors, low=-2.0 * m.radius * (1.0 + SKIN), high=2.0 * m.radius * (1.0 + SKIN))
+        _validate.permutation("state/ids", st.ids)
+        check("state/steps_since_renumbering", st.steps_since_renumbering, low=0, high=RENUMBER_STEPS)
+        low, high = m.box_min - m.radius, m.box_max + m.radius
+        parked = parking_positions(m, 1)[0]
+        for name in ("positions", "reference_positions", "rest_positions"):
+            rows = getattr(st, name)
+            inside = np.all((rows[:n] >= low) & (rows[:n] <= high), axis=1)
+            if name == "rest_positions":  # "dem" does not sleep: its rest positions stay parked
+                inside |= np.all(rows[:n] == parked, axis=1)
+            if not np.all(inside):
+                k = int(np.argmin(inside))
+                raise ConfigError(f"state/{name}: emitted particle {k} at {rows[k].tolist()} lies outside the box "
+                                  f"{m.box_min.tolist()} .. {m.box_max.tolist()} grown by one radius")
+            if np.any(rows[n:] != parked):
+                raise ConfigError(f"state/{name}: the slots from active = {n} on must be parked at {parked.tolist()}")
+        check("state/velocities", st.velocities[:n], low=-_validate.MAX_SPEED, high=_validate.MAX_SPEED)
+        check("state/velocities", st.velocities[n:], allowed=(0,))
+        check("state/work", st.work, low=-_validate.MAX_HISTORY, high=_validate.MAX_HISTORY)
+        # The budget is kinetic + gravitational energy at entry: each particle at most
+        # MAX_SPEED fast and a box diagonal above, or one radius below, its lowest centre.
+        weight = n_total * m.mass * float(np.linalg.norm(m.gravity))
+        most = n_total * m.mass * 0.5 * _validate.MAX_SPEED ** 2 + weight * float(np.linalg.norm(m.box_max - m.box_min))
+        check("state/energy_budget", st.energy_budget, low=-weight * m.radius, high=most)
+        super()._check_state()
+
     def _restore(self, backup) -> None:
         """Undo a failed step; the neighbour list is rebuilt from the restored state."""
         super()._restore(backup)
@@ -2036,7 +2093,9 @@ class Granular(Scene):
         kinetic, potential = _energies(self.state.positions, self.state.velocities, n, m.mass, m.gravity,
                                        m.potential_offset)
         slack = n * m.mass * float(np.linalg.norm(m.gravity)) * m.radius
-        bound = ENERGY_BOUND * float(self.state.energy_budget[0]) + slack
+        # A negative budget only means particles entered overlapping a wall (below the lowest
+        # reachable centre); pushed out they are back at >= 0, which the slack covers.
+        bound = ENERGY_BOUND * max(float(self.state.energy_budget[0]), 0.0) + slack
         if kinetic + potential > bound:
             return (f"kinetic + gravitational energy {kinetic + potential:.6g} J exceeds the bound "
                     f"{bound:.6g} J ({ENERGY_BOUND:g} x the {self.state.energy_budget[0]:.6g} J the "
@@ -2111,7 +2170,8 @@ class Granular(Scene):
         n = positions.shape[0]
         if n > m.n_particles:
             raise ConfigError(f"positions must have at most n_particles = {m.n_particles} rows (got {n})")
-        velocities = np.zeros((n, 3)) if velocities is None else _validate.points("velocities", velocities, rows=n)
+        velocities = np.zeros((n, 3)) if velocities is None else _validate.points(
+            "velocities", velocities, rows=n, max_abs=_validate.MAX_SPEED)
         if np.any(positions < m.box_min) or np.any(positions > m.box_max):
             raise ConfigError(f"positions must lie inside the box {m.box_min.tolist()} .. {m.box_max.tolist()}")
         state = self.state
