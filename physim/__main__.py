@@ -13,6 +13,17 @@ import sys
 from typing import Callable, Sequence
 
 
+class _OneLineErrorParser(argparse.ArgumentParser):
+    """An ArgumentParser that reports a usage error as one line on stderr (exit code 2).
+
+    argparse's default prints the whole usage block first; scripts that read the error
+    line, and users, get the reason alone, with a pointer to ``--help``.
+    """
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def _positive_number(text: str) -> float:
     """argparse type: a finite float > 0."""
     try:
@@ -76,23 +87,37 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand of :data:`SUBCOMMANDS`."""
     from . import __version__
 
-    parser = argparse.ArgumentParser(prog="python -m physim",
-                                     description="physim: vectorised NumPy/Numba real-time physics.")
+    parser = _OneLineErrorParser(prog="python -m physim",
+                                 description="physim: vectorised NumPy/Numba real-time physics.")
     parser.add_argument("--version", action="version", version=f"physim {__version__}")
-    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
+    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", parser_class=_OneLineErrorParser)
     for add in SUBCOMMANDS:
         add(subparsers)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code."""
+    """Run the command line; returns the exit code.
+
+    A :class:`physim.errors.ConfigError` that a subcommand did not report itself is printed
+    as one line (exit code 2), and Ctrl-C outside a run's step loop as one line (exit code
+    130).  Anything else propagates with its traceback: it is a bug, not bad input.
+    """
+    from .errors import ConfigError
+
     parser = build_parser()
     arguments = parser.parse_args(argv)
     if not hasattr(arguments, "handler"):
         parser.print_help()
         return 2
-    return arguments.handler(arguments)
+    try:
+        return arguments.handler(arguments)
+    except ConfigError as error:
+        print(f"{parser.prog}: {' '.join(str(error).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{parser.prog}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

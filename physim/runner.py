@@ -8,24 +8,57 @@
 
 ``--seconds`` is the simulated time the run ends at, so a resumed run stops where an
 uninterrupted run with the same ``--seconds`` would, in the same state bit for bit (the
-checkpoint carries the whole state).  Steps are fixed (``--dt``, default 1/60 s).
+checkpoint carries the whole state).  Steps are fixed (``--dt`` in (0, 1] s, default 1/60 s),
+and a run may need at most 10**8 of them (``--seconds / --dt``).  ``--checkpoint-every`` is
+rounded to whole steps (at least one).
 
-Exit codes: 0 done; 2 bad arguments or parameters (``ConfigError``); 3 the simulation diverged
-(the last good state is written to ``--out``).  Each failure prints one line saying why.
+Every argument is checked before the first step: the numbers, the ``--param`` names (an
+unknown one is reported with the list of valid names) and values, the checkpoint given to
+``--resume``, and that ``--out`` names a file in an existing, writable folder.
+
+On success one line on stdout gives the scene, the simulated time, the steps, the wall time
+and the output file.  A ``--resume`` checkpoint already at or past ``--seconds`` is reported
+as nothing to do, and nothing is written.
+
+Exit codes (each failure prints one line on stderr saying why):
+
+- 0: done, or nothing to do;
+- 2: bad arguments, parameters or checkpoint; nothing was run or written;
+- 3: the simulation diverged; the last good state is written to ``--out``;
+- 4: a checkpoint (periodic or final) or an OBJ frame could not be written; the run stops
+  there and the line says which file failed and where the state is;
+- 130: interrupted (Ctrl-C): the current step finishes and its state is written to ``--out``;
+  a second Ctrl-C stops at once, without saving.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
+import os
+import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 from .errors import ConfigError, SimulationDiverged
 
-EXIT_OK, EXIT_BAD_ARGUMENTS, EXIT_DIVERGED = 0, 2, 3
+EXIT_OK, EXIT_BAD_ARGUMENTS, EXIT_DIVERGED, EXIT_WRITE_FAILED, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
+
+#: Most steps one run may need (``--seconds / --dt``): about 19 simulated days at 1/60 s.
+#: The messages and the help text spell it out as 10**8.
+MAX_STEPS = 10**8
+
+#: What a scene constructor or checkpoint loader may raise for a bad value besides ConfigError
+#: (a value too large for a float, a ragged list...).  Caught only while building the scene,
+#: never around the step loop, where such an exception is a bug to be seen in full.
+_BAD_VALUE_ERRORS = (OverflowError, ValueError, TypeError, RecursionError, MemoryError, KeyError, EOFError)
+
+#: Longest message printed: a hostile value (a 100,000-character --param) must not flood the terminal.
+_MAX_MESSAGE = 400
 
 
 def add_parser(subparsers) -> None:
@@ -33,14 +66,17 @@ def add_parser(subparsers) -> None:
     from .scenes import BY_NAME
 
     parser = subparsers.add_parser("run", help="run a scene headless with checkpoints",
-                                   description=__doc__.split("::")[0].strip(),
+                                   description=__doc__.split("::")[0].strip().replace("``", ""),
+                                   epilog=__doc__.split("::")[1].strip("\n").replace("``", ""),
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("scene", choices=sorted(BY_NAME), help="which scene")
     parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                         help="a constructor parameter; VALUE is JSON (7, 0.5, [4,0,2.5], true) or a word")
-    parser.add_argument("--seconds", type=float, required=True, help="simulated time to end at (s)")
-    parser.add_argument("--dt", type=float, default=1.0 / 60.0, help="step length (s), default 1/60")
-    parser.add_argument("--out", type=Path, required=True, help="checkpoint file (.npz) written at the end")
+    parser.add_argument("--seconds", type=float, required=True,
+                        help="simulated time to end at (s); the run may need at most 10**8 steps (--seconds / --dt)")
+    parser.add_argument("--dt", type=float, default=1.0 / 60.0, help="step length (s), in (0, 1], default 1/60")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="checkpoint file (.npz) written at the end, in an existing writable folder")
     parser.add_argument("--resume", type=Path, help="continue from this checkpoint")
     parser.add_argument("--checkpoint-every", type=float, default=0.0, metavar="SECONDS",
                         help="also write --out every SECONDS of simulated time (0: only at the end)")
@@ -50,22 +86,146 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(handler=run_command)
 
 
+def _abbreviate(text: str, limit: int = 60) -> str:
+    """``text`` cut to ``limit`` characters, so an error message never repeats a huge value."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _report(message: str, stream=None) -> None:
+    """Print ``physim run: message`` as one line (newlines folded, length capped)."""
+    text = _abbreviate(" ".join(str(message).split()), _MAX_MESSAGE)
+    print(f"physim run: {text}", file=sys.stderr if stream is None else stream, flush=True)
+
+
 def parse_params(pairs: list[str]) -> dict:
-    """``["n_balls=7", "wind=[1,0,0]", "model=dem"]`` -> ``{"n_balls": 7, "wind": [1, 0, 0], "model": "dem"}``."""
+    """``["n_balls=7", "wind=[1,0,0]", "model=dem"]`` -> ``{"n_balls": 7, "wind": [1, 0, 0], "model": "dem"}``.
+
+    Raises
+    ------
+    ConfigError
+        A pair is not ``KEY=VALUE``, a key is given twice, or a VALUE is JSON that Python
+        cannot hold (nested too deeply, an integer of more than 4300 digits).
+    """
     params = {}
     for pair in pairs:
         key, separator, text = pair.partition("=")
         if not separator or not key:
-            raise ConfigError(f"--param must be KEY=VALUE (got {pair!r})")
+            raise ConfigError(f"--param must be KEY=VALUE (got {_abbreviate(pair)!r})")
+        if key in params:
+            raise ConfigError(f"--param {key!r} is given twice")
         try:
             params[key] = json.loads(text)
         except json.JSONDecodeError:
-            params[key] = text
+            params[key] = text  # not JSON: a word such as model=dem
+        except RecursionError:
+            raise ConfigError(f"--param {key}: the value is nested too deeply") from None
+        except ValueError as error:  # e.g. an integer beyond Python's digit limit
+            raise ConfigError(f"--param {key}: the value cannot be read ({error})") from None
     return params
 
 
+def check_param_names(scene_class, scene_name: str, params: dict) -> None:
+    """Raise ConfigError naming the first key of ``params`` the scene's constructor does not take.
+
+    The message lists the valid names, from the constructor's signature.
+    """
+    parameters = inspect.signature(scene_class).parameters.values()
+    if any(parameter.kind is inspect.Parameter.VAR_KEYWORD for parameter in parameters):
+        return  # the constructor takes any keyword: it judges the names itself
+    valid = sorted(parameter.name for parameter in parameters
+                   if parameter.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY))
+    for key in params:
+        if key not in valid:
+            raise ConfigError(f"unknown parameter {_abbreviate(key)!r} for {scene_name}; valid: {', '.join(valid)}")
+
+
+def count_steps(seconds: float, dt: float) -> int:
+    """The steps of ``dt`` a run to ``seconds`` takes; ConfigError beyond :data:`MAX_STEPS`."""
+    from . import _validate
+
+    dt = _validate.positive("--dt", dt, high=1.0)
+    seconds = _validate.number("--seconds", seconds, low=0.0)
+    ratio = seconds / dt  # finite inputs, but the quotient may still overflow to inf
+    if not ratio <= MAX_STEPS:
+        needed = f"{ratio:.3g} steps" if math.isfinite(ratio) else "more steps than a float can count"
+        raise ConfigError(f"--seconds {seconds:g} with --dt {dt:g} needs {needed}; "
+                          "the limit is 10**8 steps (--seconds / --dt)")
+    # The tolerance keeps 0.75 / (1/60) = 44.99999... from losing its last step.
+    return int(math.floor(ratio + 1e-9))
+
+
+def check_output_file(path: Path) -> None:
+    """Raise ConfigError unless ``path`` can be written as the ``--out`` checkpoint.
+
+    The folder must exist and accept a new file (tried with a temporary file, then removed);
+    ``path`` itself must be absent or a regular file, since a save replaces it by renaming.
+    """
+    where = str(path)
+    folder = path.parent
+    try:
+        if path.is_dir():
+            raise ConfigError(f"--out {where!r} is a folder; give a file name, e.g. {str(path / 'run.npz')!r}")
+        if path.exists() and not path.is_file():
+            raise ConfigError(f"--out {where!r} exists and is not a regular file")
+        if not folder.is_dir():
+            problem = "does not exist" if not folder.exists() else "is not a folder"
+            raise ConfigError(f"--out {where!r}: the folder {str(folder)!r} {problem}")
+        handle, probe = tempfile.mkstemp(prefix=path.name + ".", suffix=".probe", dir=folder)
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as error:
+        raise ConfigError(f"--out {where!r}: cannot write in the folder {str(folder)!r} "
+                          f"({error.strerror or error})") from None
+
+
+def _prepare_export_folder(folder: Path) -> None:
+    """Create ``--export-obj``'s folder if needed and check that it accepts files."""
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"--export-obj {str(folder)!r} exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handle, probe = tempfile.mkstemp(prefix="frame.", suffix=".probe", dir=folder)
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as error:
+        raise ConfigError(f"--export-obj {str(folder)!r}: cannot write there ({error.strerror or error})") from None
+
+
+def _build_scene(scene_class, args: argparse.Namespace):
+    """The scene to run: loaded from ``--resume`` or constructed from ``--param``.
+
+    Exceptions of :data:`_BAD_VALUE_ERRORS` become ConfigError here: they come from the
+    values the user gave, so they get one line, not a traceback.
+    """
+    if args.resume is not None:
+        if args.param:
+            raise ConfigError("--param cannot be combined with --resume (the checkpoint holds the parameters)")
+        try:
+            return scene_class.load(args.resume)
+        except ConfigError as error:
+            # Name the file once: the loader's message may or may not hold the path already.
+            where = "" if str(args.resume) in str(error) else f" {str(args.resume)!r}"
+            raise ConfigError(f"--resume{where}: {error}") from None
+        except (*_BAD_VALUE_ERRORS, OSError) as error:
+            raise ConfigError(f"--resume {str(args.resume)!r} is not a usable {args.scene} checkpoint "
+                              f"({type(error).__name__}: {error})") from None
+    params = parse_params(args.param)
+    check_param_names(scene_class, args.scene, params)
+    try:
+        return scene_class(**params)
+    except ConfigError:
+        raise
+    except _BAD_VALUE_ERRORS as error:
+        given = ", ".join(params) or "the defaults"
+        raise ConfigError(f"bad --param value for {args.scene} ({given}): {type(error).__name__}: {error}") from None
+
+
 def write_obj(path: Path, draw_list) -> None:
-    """Write every mesh of ``draw_list`` into one Wavefront OBJ file (vertices, normals, faces)."""
+    """Write every mesh of ``draw_list`` into one Wavefront OBJ file (vertices, normals, faces).
+
+    The file is written under a temporary name and renamed, so a failed write leaves no
+    partial frame.
+    """
     import numpy as np
 
     lines = []
@@ -81,8 +241,12 @@ def write_obj(path: Path, draw_list) -> None:
         lines.extend(face.format(a + offset, b + offset, c + offset) for a, b, c in np.asarray(mesh.triangles))
         offset += len(mesh.vertices)
     temporary = path.with_suffix(".obj.tmp")
-    temporary.write_text("\n".join(lines) + "\n")
-    temporary.replace(path)
+    try:
+        temporary.write_text("\n".join(lines) + "\n")
+        temporary.replace(path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
 
 
 class _Progress:
@@ -115,52 +279,176 @@ class _Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+            self.bar = None
         elif self.enabled:
             print(file=sys.stderr)
+        self.enabled = False  # a second close (an error path after the loop) prints nothing
+
+
+class _DeferredInterrupt:
+    """Hold Ctrl-C (SIGINT) until the current step has finished, so the state saved is whole.
+
+    A step interrupted halfway would leave a half-updated state; with this context manager
+    the first Ctrl-C only sets :attr:`requested`, which the loop checks between steps.  A
+    second Ctrl-C raises KeyboardInterrupt at once (a step that takes too long).  Outside
+    the main thread, where Python cannot install signal handlers, Ctrl-C acts as usual.
+    """
+
+    def __enter__(self) -> "_DeferredInterrupt":
+        self.requested = False
+        self.installed = False
+        try:
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+            self.installed = True
+        except ValueError:  # not the main thread
+            pass
+        return self
+
+    def _handle(self, signal_number, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exception) -> None:
+        if self.installed:
+            # None: the previous handler was not set from Python; the default is the closest.
+            signal.signal(signal.SIGINT, signal.SIG_DFL if self.previous is None else self.previous)
+
+
+def _save(scene, path: Path) -> str | None:
+    """Save ``scene`` to ``path``; None when done, else why it failed (one phrase)."""
+    try:
+        scene.save(path)
+    except (OSError, ConfigError) as error:
+        return f"{type(error).__name__}: {error}"
+    return None
+
+
+def _where(scene) -> str:
+    """Where ``scene`` is, for messages: ``t = 0.5 s, step 30``."""
+    return f"t = {scene.time:.6g} s, step {scene.steps}"
+
+
+def run_steps(scene, total_steps: int, dt: float, out: Path, *, steps_per_checkpoint: int = 0,
+              export_obj: Path | None = None, progress: bool = False) -> int:
+    """Step ``scene`` until it has taken ``total_steps`` steps, then save it to ``out``.
+
+    Parameters
+    ----------
+    scene : physim.scenes.Scene
+        The scene, already built or loaded; its ``steps`` count where the run starts.
+    total_steps : int
+        The step count to end at.
+    dt : float
+        Step length in s.
+    out : pathlib.Path
+        Checkpoint written at the end, every ``steps_per_checkpoint`` steps (0: never), and
+        on divergence or Ctrl-C.
+    export_obj : pathlib.Path or None
+        Folder that receives ``frame_NNNNNN.obj`` after every step.
+    progress : bool
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    int
+        The exit code: ``EXIT_OK``, ``EXIT_DIVERGED``, ``EXIT_WRITE_FAILED`` or
+        ``EXIT_INTERRUPTED``.  Every outcome but success prints one line on stderr.
+        Other exceptions of ``scene.step`` (bugs) propagate unchanged.
+    """
+    bar = _Progress(total_steps, scene.steps, progress)
+    with _DeferredInterrupt() as interrupt:
+        try:
+            while scene.steps < total_steps and not interrupt.requested:
+                scene.step(dt)
+                if export_obj is not None:
+                    frame = export_obj / f"frame_{scene.steps:06d}.obj"
+                    try:
+                        write_obj(frame, scene.draw())
+                    except OSError as error:
+                        bar.close()
+                        return _stop_after_export_failure(scene, out, frame, error)
+                if steps_per_checkpoint and scene.steps % steps_per_checkpoint == 0:
+                    reason = _save(scene, out)
+                    if reason is not None:
+                        bar.close()
+                        _report(f"could not write the checkpoint {str(out)!r} at {_where(scene)} ({reason}); "
+                                f"stopped; the previous checkpoint, if any, is unchanged")
+                        return EXIT_WRITE_FAILED
+                bar.update(scene.steps)
+        except SimulationDiverged as error:
+            bar.close()
+            reason = _save(scene, out)
+            if reason is None:
+                _report(f"{error}; last good state ({_where(scene)}) saved to {out}")
+            else:
+                _report(f"{error}; the last good state ({_where(scene)}) could not be saved to {out} ({reason})")
+            return EXIT_DIVERGED
+        except KeyboardInterrupt:  # a second Ctrl-C, inside a step: the state may be half-updated
+            bar.close()
+            _report("interrupted twice, during a step; the state was not saved")
+            return EXIT_INTERRUPTED
+        bar.close()
+        if interrupt.requested and scene.steps < total_steps:
+            reason = _save(scene, out)
+            if reason is None:
+                _report(f"interrupted at {_where(scene)}; state saved to {out}")
+            else:
+                _report(f"interrupted at {_where(scene)}; the state could not be saved to {out} ({reason})")
+            return EXIT_INTERRUPTED
+        reason = _save(scene, out)
+    if reason is not None:
+        _report(f"the run finished ({_where(scene)}) but could not be saved to {out} ({reason})")
+        return EXIT_WRITE_FAILED
+    return EXIT_OK
+
+
+def _stop_after_export_failure(scene, out: Path, frame: Path, error: OSError) -> int:
+    """Report a failed OBJ frame and save the state, so the run can be resumed from it."""
+    reason = _save(scene, out)
+    saved = f"state saved to {out}" if reason is None else f"the state could not be saved to {out} ({reason})"
+    _report(f"could not write the OBJ frame {str(frame)!r} ({error.strerror or error}); stopped at "
+            f"{_where(scene)}; {saved}")
+    return EXIT_WRITE_FAILED
 
 
 def run_command(args: argparse.Namespace) -> int:
-    """Carry out ``python -m physim run``; returns the exit code."""
+    """Carry out ``python -m physim run``; returns the exit code (see the module docstring)."""
     from . import _validate
     from .scenes import get
 
+    started = time.monotonic()
     try:
         scene_class = get(args.scene)
         dt = _validate.positive("--dt", args.dt, high=1.0)
-        seconds = _validate.number("--seconds", args.seconds, low=0.0)
+        total_steps = count_steps(args.seconds, dt)
         every = _validate.number("--checkpoint-every", args.checkpoint_every, low=0.0)
-        if args.resume is not None:
-            if args.param:
-                raise ConfigError("--param cannot be combined with --resume (the checkpoint holds the parameters)")
-            scene = scene_class.load(args.resume)
-        else:
-            scene = scene_class(**parse_params(args.param))
-        if args.export_obj is not None:
-            args.export_obj.mkdir(parents=True, exist_ok=True)
+        check_output_file(args.out)
+        scene = _build_scene(scene_class, args)
+        start_steps = scene.steps
+        if not (isinstance(start_steps, int) and start_steps >= 0 and math.isfinite(scene.time)):
+            raise ConfigError(f"--resume {str(args.resume)!r}: the checkpoint's time or step count is invalid "
+                              f"(t = {scene.time!r}, {start_steps!r} steps)")
+        if args.export_obj is not None and (args.resume is None or start_steps < total_steps):
+            _prepare_export_folder(args.export_obj)
     except ConfigError as error:
-        print(f"physim run: {error}", file=sys.stderr)
-        return EXIT_BAD_ARGUMENTS
-    except TypeError as error:  # an unknown parameter name
-        print(f"physim run: bad parameter: {error}", file=sys.stderr)
+        _report(error)
         return EXIT_BAD_ARGUMENTS
 
-    # Step counts, not float time sums, decide when to stop, so resumed runs end on the same step.
-    total_steps = int(math.floor(seconds / dt + 1e-9))
-    steps_per_checkpoint = int(round(every / dt)) if every > 0 else 0
-    progress = _Progress(total_steps, scene.steps, args.progress)
-    try:
-        while scene.steps < total_steps:
-            scene.step(dt)
-            if args.export_obj is not None:
-                write_obj(args.export_obj / f"frame_{scene.steps:06d}.obj", scene.draw())
-            if steps_per_checkpoint and scene.steps % steps_per_checkpoint == 0:
-                scene.save(args.out)
-            progress.update(scene.steps)
-    except SimulationDiverged as error:
-        progress.close()
-        scene.save(args.out)
-        print(f"physim run: {error}; last good state (t = {scene.time:.6g} s) saved to {args.out}", file=sys.stderr)
-        return EXIT_DIVERGED
-    progress.close()
-    scene.save(args.out)
-    return EXIT_OK
+    if args.resume is not None and start_steps >= total_steps:
+        # Stepping back is impossible and rewriting --out with the same state gains nothing.
+        _report(f"nothing to do: the checkpoint {str(args.resume)!r} is at t = {scene.time:.6g} s after "
+                f"{start_steps} steps, at or past --seconds {args.seconds:g} ({total_steps} steps of "
+                f"--dt {dt:g}); nothing written", stream=sys.stdout)
+        return EXIT_OK
+
+    # Whole steps, at least one, and no overflow for a period far beyond the run.
+    steps_per_checkpoint = max(1, round(min(every / dt, MAX_STEPS + 1.0))) if every > 0 else 0
+    code = run_steps(scene, total_steps, dt, args.out, steps_per_checkpoint=steps_per_checkpoint,
+                     export_obj=args.export_obj, progress=args.progress)
+    if code == EXIT_OK:
+        this_run = scene.steps - start_steps
+        resumed = f"{this_run} of them in this run, " if args.resume is not None else ""
+        _report(f"{args.scene}, {scene.time:.6g} s simulated in {scene.steps} steps "
+                f"({resumed}{time.monotonic() - started:.1f} s wall), saved to {args.out}", stream=sys.stdout)
+    return code

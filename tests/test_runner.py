@@ -1,6 +1,7 @@
 """`python -m physim run`: exit codes, checkpoints, bitwise resume, OBJ export."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -26,15 +27,30 @@ def test_resumed_run_ends_in_the_uninterrupted_state(tmp_path):
 
     whole, first, resumed = tmp_path / "whole.npz", tmp_path / "first.npz", tmp_path / "resumed.npz"
     common = ["--param", "n_balls=5", "--param", "lifted=2"]
-    assert physim_cli("run", "cradle", *common, "--seconds", "2", "--out", str(whole)).returncode == 0
+    result = physim_cli("run", "cradle", *common, "--seconds", "2", "--out", str(whole))
+    assert result.returncode == 0, result.stderr
+    summary = rf"physim run: cradle, 2 s simulated in 120 steps \(\d+\.\d s wall\), saved to {re.escape(str(whole))}\n"
+    assert re.fullmatch(summary, result.stdout), result.stdout
     assert physim_cli("run", "cradle", *common, "--seconds", "0.75", "--out", str(first)).returncode == 0
     result = physim_cli("run", "cradle", "--seconds", "2", "--resume", str(first), "--out", str(resumed))
     assert result.returncode == 0, result.stderr
+    assert "2 s simulated in 120 steps (75 of them in this run, " in result.stdout, result.stdout
     a, b = NewtonsCradle.load(whole), NewtonsCradle.load(resumed)
     assert a.steps == b.steps == 120
     assert a.state_digest() == b.state_digest()
     # and the state really moved: the lifted pair has swung through the impact
     assert NewtonsCradle.load(first).state_digest() != a.state_digest()
+
+
+def test_resuming_a_checkpoint_past_the_end_has_nothing_to_do(tmp_path):
+    first, other = tmp_path / "first.npz", tmp_path / "other.npz"
+    assert physim_cli("run", "cradle", "--seconds", "0.1", "--out", str(first)).returncode == 0
+    before = first.read_bytes()
+    result = physim_cli("run", "cradle", "--seconds", "0.05", "--resume", str(first), "--out", str(other))
+    assert result.returncode == 0, result.stderr
+    assert "nothing to do" in result.stdout and "t = 0.1 s after 6 steps" in result.stdout, result.stdout
+    assert result.stderr == ""
+    assert not other.exists() and first.read_bytes() == before  # nothing written
 
 
 def test_bad_arguments_exit_2_with_one_line_reason(tmp_path):
@@ -46,7 +62,7 @@ def test_bad_arguments_exit_2_with_one_line_reason(tmp_path):
                       ["run", "teapot", "--seconds", "1", "--out", out]):
         result = physim_cli(*arguments)
         assert result.returncode == 2, (arguments, result.stderr)
-        assert result.stderr.strip(), arguments
+        assert len(result.stderr.splitlines()) == 1 and "Traceback" not in result.stderr, result.stderr
     assert not (tmp_path / "x.npz").exists()
 
 
@@ -58,7 +74,8 @@ def test_divergence_exits_3_and_keeps_the_last_good_state(tmp_path):
     result = physim_cli("run", "cradle", "--param", "contact=hertz", "--param", "substeps=1",
                         "--seconds", "5", "--out", str(out))
     assert result.returncode == 3, result.stderr
-    assert "diverged" in result.stderr
+    assert "diverged" in result.stderr and f"saved to {out}" in result.stderr
+    assert len(result.stderr.splitlines()) == 1
     last_good = NewtonsCradle.load(out)
     assert np.all(np.isfinite(last_good.state.angles))
     # the cradle's energy never rises (e <= 1): the last good state has at most the start's
