@@ -140,7 +140,9 @@ def vector(name: str, value: object, length: int = 3, *, max_norm: float | None 
     array = _numeric_array(name, value, wanted).astype(np.float64)
     if array.shape != (length,) or not np.all(np.isfinite(array)):
         raise ConfigError(f"{name} must be {wanted} (got {_describe(value)})")
-    if max_norm is not None and not float(np.linalg.norm(array)) <= max_norm:
+    with np.errstate(over="ignore"):  # the norm of (1e308, 0, 0) is inf, and refused
+        norm = float(np.linalg.norm(array))
+    if max_norm is not None and not norm <= max_norm:
         raise ConfigError(f"{name} must be {wanted} (got {_describe(value)})")
     return array
 

@@ -1777,7 +1777,9 @@ class Cloth(Scene):
         st = self.state
         check = _validate.state_values
         check("state/positions", st.positions, low=-_validate.MAX_COORDINATE, high=_validate.MAX_COORDINATE)
-        if not float(np.linalg.norm(st.wind)) <= _validate.MAX_WIND_SPEED:
+        with np.errstate(over="ignore"):
+            wind_speed = float(np.linalg.norm(st.wind))
+        if not wind_speed <= _validate.MAX_WIND_SPEED:
             raise ConfigError(f"state/wind must have a norm <= {_validate.MAX_WIND_SPEED:g} m/s (got {st.wind.tolist()})")
         check("state/clock", st.clock, low=0.0, high=_validate.MAX_STEPS)
         check("state/work", st.work, low=-_validate.MAX_HISTORY, high=_validate.MAX_HISTORY)
