@@ -1824,6 +1824,14 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
             f"substep dt/substeps = {h:.3g} s exceeds the DEM critical time step dt_crit = pi sqrt(m/k) "
             f"= {model.critical_dt:.3g} s (m = {model.mass:.3g} kg, k = {model.stiffness:.3g} N/m); "
             f"use substeps >= {math.ceil(dt / model.critical_dt)}")
+    if state.neighbours_valid[0] and (not workspace.built or workspace.fits[0] == 0):
+        # The last step ended with a valid list at the rebuild positions, but the workspace has
+        # lost it (a load, an undone step) or a woken row outgrew it.  Rebuild it before the
+        # emission, as the uninterrupted run has it: the new particles then get their first rows
+        # from the refresh, as movers at x + h v / 2 (``_mark_movers``).  A rebuild after the
+        # emission would list them at their spawn points, and reference_positions (then every
+        # array) would differ from the uninterrupted run's.
+        _rebuild_neighbours(state, workspace)
     if model.contact_model == "pbd":
         state.steps_since_renumbering[0] += 1
         if state.steps_since_renumbering[0] >= RENUMBER_STEPS:
@@ -1850,7 +1858,7 @@ def step(model: GranularModel, state: GranularState, dt: float, workspace: Works
     with threads_for(count, PARALLEL_THRESHOLD):  # few awake: one thread, see PARALLEL_THRESHOLD
         while done < model.substeps:
             if not workspace.built or workspace.fits[0] == 0:
-                # after a load, or to widen the rows: the same list the uninterrupted run has
+                # a new scene, ``place``, a renumbering, or a woken row wider than the list
                 _rebuild_neighbours(state, workspace)
             if state.neighbours_valid[0] == 0:
                 _refresh_neighbours(model, state, workspace, h)
