@@ -47,7 +47,7 @@ MAX_HISTORY = MAX_SPEED / MIN_STEP
 _INT64_LOW, _INT64_HIGH = -(2**63), 2**63 - 1
 
 
-def _describe(value: object) -> str:
+def describe(value: object) -> str:
     """A short description of any value (repr can fail on deep nesting or huge ints)."""
     if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
         return f"an integer of {len(str(abs(value))) if value.bit_length() < 10_000 else 'over 3000'} digits"
@@ -62,7 +62,7 @@ def number(name: str, value: object, *, low: float | None = None, high: float | 
            low_open: bool = False, high_open: bool = False) -> float:
     """Return ``value`` as a finite float within [low, high] (open ends where asked)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ConfigError(f"{name} must be a real number (got {_describe(value)})")
+        raise ConfigError(f"{name} must be a real number (got {describe(value)})")
     try:
         result = float(value)
     except OverflowError:  # a Python int beyond float64
@@ -74,11 +74,11 @@ def number(name: str, value: object, *, low: float | None = None, high: float | 
         bounds.append(f"{'<' if high_open else '<='} {high:g}")
     allowed = f"a finite number {' and '.join(bounds)}".rstrip()
     if not math.isfinite(result):
-        raise ConfigError(f"{name} must be {allowed} (got {_describe(value)})")
+        raise ConfigError(f"{name} must be {allowed} (got {describe(value)})")
     if low is not None and (result < low or (low_open and result == low)):
-        raise ConfigError(f"{name} must be {allowed} (got {_describe(value)})")
+        raise ConfigError(f"{name} must be {allowed} (got {describe(value)})")
     if high is not None and (result > high or (high_open and result == high)):
-        raise ConfigError(f"{name} must be {allowed} (got {_describe(value)})")
+        raise ConfigError(f"{name} must be {allowed} (got {describe(value)})")
     return result
 
 
@@ -90,21 +90,31 @@ def positive(name: str, value: object, *, high: float | None = None) -> float:
 def integer(name: str, value: object, *, low: int | None = None, high: int | None = None) -> int:
     """Return ``value`` as an int within [low, high] (and always within int64, which kernels take)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        raise ConfigError(f"{name} must be an integer (got {_describe(value)})")
+        raise ConfigError(f"{name} must be an integer (got {describe(value)})")
     result = int(value)
     low = _INT64_LOW if low is None else max(low, _INT64_LOW)
     high = _INT64_HIGH if high is None else min(high, _INT64_HIGH)
     if result < low or result > high:
         text = {_INT64_LOW: "-2**63", _INT64_HIGH: "2**63 - 1"}
         raise ConfigError(f"{name} must be an integer in [{text.get(low, low)}, {text.get(high, high)}] "
-                          f"(got {_describe(result)})")
+                          f"(got {describe(result)})")
     return result
+
+
+def path(name: str, value: object):
+    """Return ``value`` as a :class:`pathlib.Path`; it must be a str or an os.PathLike of str."""
+    import os
+    from pathlib import Path
+
+    if isinstance(value, str) or (isinstance(value, os.PathLike) and isinstance(os.fspath(value), str)):
+        return Path(value)
+    raise ConfigError(f"{name} must be a file path (str or os.PathLike) (got {describe(value)})")
 
 
 def flag(name: str, value: object) -> bool:
     """Return ``value`` as a bool; only True and False (Python or NumPy) are accepted."""
     if not isinstance(value, (bool, np.bool_)):
-        raise ConfigError(f"{name} must be True or False (got {_describe(value)})")
+        raise ConfigError(f"{name} must be True or False (got {describe(value)})")
     return bool(value)
 
 
@@ -112,7 +122,7 @@ def choice(name: str, value: object, options: Iterable[str]) -> str:
     """Return ``value`` if it is one of the strings ``options``."""
     options = tuple(options)
     if not isinstance(value, str) or value not in options:
-        raise ConfigError(f"{name} must be one of {', '.join(map(repr, options))} (got {_describe(value)})")
+        raise ConfigError(f"{name} must be one of {', '.join(map(repr, options))} (got {describe(value)})")
     return value
 
 
@@ -122,7 +132,7 @@ def _as_array(name: str, value: object, wanted: str) -> np.ndarray:
     try:
         return np.asarray(value)
     except (TypeError, ValueError, OverflowError, RecursionError):
-        raise ConfigError(f"{name} must be {wanted} (got {_describe(value)})") from None
+        raise ConfigError(f"{name} must be {wanted} (got {describe(value)})") from None
 
 
 def _numeric_array(name: str, value: object, wanted: str) -> np.ndarray:
@@ -130,7 +140,7 @@ def _numeric_array(name: str, value: object, wanted: str) -> np.ndarray:
     input) are a ConfigError saying ``wanted``."""
     array = _as_array(name, value, wanted)
     if array.dtype.kind not in "iuf":
-        raise ConfigError(f"{name} must be {wanted} (got {_describe(value)})")
+        raise ConfigError(f"{name} must be {wanted} (got {describe(value)})")
     return array
 
 
@@ -139,11 +149,11 @@ def vector(name: str, value: object, length: int = 3, *, max_norm: float | None 
     wanted = f"{length} finite numbers" + ("" if max_norm is None else f" of norm <= {max_norm:g}")
     array = _numeric_array(name, value, wanted).astype(np.float64)
     if array.shape != (length,) or not np.all(np.isfinite(array)):
-        raise ConfigError(f"{name} must be {wanted} (got {_describe(value)})")
+        raise ConfigError(f"{name} must be {wanted} (got {describe(value)})")
     with np.errstate(over="ignore"):  # the norm of (1e308, 0, 0) is inf, and refused
         norm = float(np.linalg.norm(array))
     if max_norm is not None and not norm <= max_norm:
-        raise ConfigError(f"{name} must be {wanted} (got {_describe(value)})")
+        raise ConfigError(f"{name} must be {wanted} (got {describe(value)})")
     return array
 
 
@@ -154,7 +164,7 @@ def dtype(name: str, value: object) -> np.dtype:
     except TypeError:
         result = None
     if result is None or result not in FLOAT_DTYPES:  # (None == float64 dtype is True in NumPy)
-        raise ConfigError(f"{name} must be float32 or float64 (got {_describe(value)})")
+        raise ConfigError(f"{name} must be float32 or float64 (got {describe(value)})")
     return result
 
 

@@ -35,7 +35,7 @@ def save_scene(scene, path) -> None:
     """Write ``scene`` to ``path`` atomically (temporary file, then rename)."""
     from .scenes.base import state_arrays
 
-    path = Path(path)
+    path = _validate.path("path", path)
     try:
         params_json = json.dumps(scene.params, sort_keys=True)
     except TypeError as error:
@@ -77,7 +77,7 @@ def _read(path: Path) -> dict[str, np.ndarray]:
     try:
         archive = np.load(path, allow_pickle=False)
     except FileNotFoundError:
-        raise ConfigError(f"checkpoint {str(path)!r} does not exist") from None
+        raise ConfigError(f"checkpoint path {str(path)!r} does not exist") from None
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, MemoryError) as error:
         raise ConfigError(f"checkpoint {str(path)!r} is corrupt or truncated ({error})") from None
     if not isinstance(archive, np.lib.npyio.NpzFile):
@@ -106,7 +106,7 @@ def load_scene(scene_class, path):
     """
     from .scenes.base import state_arrays
 
-    path = Path(path)
+    path = _validate.path("path", path)
     contents = _read(path)
     for key in ("format_version", "scene", "params", "time", "steps"):
         if key not in contents:

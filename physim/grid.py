@@ -422,7 +422,7 @@ class UniformGrid:
             except TypeError:
                 values = None
             if values is None or any(isinstance(d, bool) for d in dims):
-                raise ConfigError(f"dims must be 3 integers >= 1 (got {dims!r})")
+                raise ConfigError(f"dims must be 3 integers >= 1 (got {_validate.describe(dims)})")
             for axis, value in zip("xyz", values):
                 _validate.integer(f"dims[{axis}]", value, low=1, high=int(MAX_CELL_COORDINATE))
             self.dims = np.array(values, dtype=np.int64)
@@ -850,8 +850,8 @@ def fitted_grid(positions, cell_size: float) -> UniformGrid:
 
 def _checked_positions(positions) -> np.ndarray:
     """(N, 3) float32/float64 C-contiguous; finiteness is checked by the kernels that read it."""
-    positions = np.asarray(positions)
-    if positions.dtype not in _validate.FLOAT_DTYPES or positions.ndim != 2 or positions.shape[1] != 3:
+    if not isinstance(positions, np.ndarray) or positions.dtype not in _validate.FLOAT_DTYPES \
+            or positions.ndim != 2 or positions.shape[1] != 3:
         positions = _validate.points("positions", positions)
     return np.ascontiguousarray(positions)
 
@@ -865,7 +865,7 @@ def grid_pairs(grid: UniformGrid, radius: float) -> np.ndarray:
     radius = _validate.positive("radius", radius)
     if radius * (1.0 + CELL_MARGIN) > grid.cell_size:
         raise ConfigError(f"radius must be <= cell_size / (1 + {CELL_MARGIN:g}) = "
-                          f"{grid.cell_size / (1.0 + CELL_MARGIN):.6g} m for this grid (got {radius!r})")
+                          f"{grid.cell_size / (1.0 + CELL_MARGIN):.6g} m for this grid (got {_validate.describe(radius)})")
     n = grid.n_particles
     counts = np.empty(n, dtype=np.int64)
     buffer = np.empty(n * PAIR_BUFFER, dtype=np.int64)

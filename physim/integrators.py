@@ -397,8 +397,8 @@ def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0
     t0 = _validate.number("t0", t0)
     if not isinstance(args, tuple):
         raise ConfigError(f"args must be a tuple (got {type(args).__name__})")
-    if parallel not in (None, True, False):
-        raise ConfigError(f"parallel must be None, True or False (got {parallel!r})")
+    if not (parallel is None or isinstance(parallel, (bool, np.bool_))):
+        raise ConfigError(f"parallel must be None, True or False (got {_validate.describe(parallel)})")
     work, count = integrator.workspace(x)
     if parallel is None:
         kernel = integrator.kernel(x.shape[0])

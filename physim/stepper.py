@@ -18,6 +18,7 @@ import math
 from typing import Callable
 
 from . import _validate
+from .errors import ConfigError
 
 
 class FixedStepper:
@@ -55,6 +56,8 @@ class FixedStepper:
         than one step.
         """
         elapsed = _validate.number("elapsed_seconds", elapsed_seconds, low=0.0)
+        if not callable(step_fn):
+            raise ConfigError(f"step_fn must be a callable step_fn(dt) (got {_validate.describe(step_fn)})")
         self.accumulator += elapsed
         steps = 0
         while self.accumulator >= self.dt and steps < self.max_steps_per_frame:

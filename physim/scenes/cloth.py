@@ -1574,7 +1574,7 @@ def _per_kind(name: str, value: object, *, low: float = 0.0) -> list[float]:
     """A number or [stretch, shear, bend] as a list of three floats >= low."""
     if isinstance(value, (list, tuple, np.ndarray)):
         if len(value) != 3:
-            raise ConfigError(f"{name} must be one number or [stretch, shear, bend] (got {value!r})")
+            raise ConfigError(f"{name} must be one number or [stretch, shear, bend] (got {_validate.describe(value)})")
         return [_validate.number(f"{name}[{kind}]", item, low=low) for kind, item in zip(KINDS, value)]
     number = _validate.number(name, value, low=low)
     return [number, number, number]
@@ -1591,7 +1591,7 @@ def _colliders(value: object) -> list[dict]:
     for k, collider in enumerate(value):
         name = f"colliders[{k}]"
         if not isinstance(collider, dict):
-            raise ConfigError(f"{name} must be a dict with a 'type' (got {collider!r})")
+            raise ConfigError(f"{name} must be a dict with a 'type' (got {_validate.describe(collider)})")
         kind = _validate.choice(f"{name}['type']", collider.get("type"), ("sphere", "capsule", "box"))
         keys = {"sphere": ("center", "radius"), "capsule": ("p0", "p1", "radius"), "box": ("min", "max")}[kind]
         unknown = set(collider) - set(keys) - {"type"}
@@ -1620,9 +1620,9 @@ class Cloth(Scene):
     nx, ny : int
         Particles per row (along the flag, +x) and per column (down the pole); 1..1024, nx >= 2.
     spacing : float
-        Rest distance of neighbouring particles (m).
+        Rest distance of neighbouring particles (m, 1e-4 to 100).
     areal_density : float
-        kg/m^2; each particle weighs ``areal_density * spacing^2``.
+        kg/m^2 (1e-6 to 1e3); each particle weighs ``areal_density * spacing^2``.
     model : {"xpbd", "springs"}
         XPBD distance constraints (default) or damped springs integrated by ``integrator``.
     integrator : str
@@ -1636,7 +1636,7 @@ class Cloth(Scene):
     linear_damping : float
         Velocity decay rate (1/s) of every particle (air drag on a rope without triangles).
     wind : (3,) m/s
-        Mean wind; ``scene.wind`` changes it between steps.
+        Mean wind, of norm <= 1e3; ``scene.wind`` changes it between steps.
     gust_strength : float
         Relative gust amplitude (0 steady .. 2).
     gust_frequency : float
@@ -1668,6 +1668,7 @@ class Cloth(Scene):
     self_friction : float
         Friction between layers (0 slides .. 1 sticks).
     gravity : (3,) m/s^2
+        Of norm <= 1e4.
     seed : int
         Seeds the gust phases.
 
@@ -1698,7 +1699,7 @@ class Cloth(Scene):
         model = _validate.choice("model", model, MODELS)
         layout = _validate.choice("layout", layout, LAYOUTS)
         if not (pinned is None or isinstance(pinned, str)) or pinned not in PINS:
-            raise ConfigError(f"pinned must be 'pole', 'corners' or None (got {pinned!r})")
+            raise ConfigError(f"pinned must be 'pole', 'corners' or None (got {_validate.describe(pinned)})")
         if pinned == "pole" and layout != "flag":
             raise ConfigError("pinned='pole' needs layout='flag' (the flag hangs from the pole)")
         thickness = 0.8 * spacing if thickness is None else _validate.positive("thickness", thickness)
@@ -1714,7 +1715,7 @@ class Cloth(Scene):
                               f"thickness so the flag starts above the ground (got {pole_height:g})")
         self.params = {
             "nx": nx, "ny": ny, "spacing": spacing,
-            "areal_density": _validate.positive("areal_density", areal_density, high=1e4),
+            "areal_density": _validate.number("areal_density", areal_density, low=1e-6, high=1e3),
             "model": model,
             "integrator": _validate.choice("integrator", integrator, integrators.METHODS),
             "substeps": _validate.integer("substeps", substeps, low=1, high=10_000),
@@ -1783,7 +1784,7 @@ class Cloth(Scene):
             raise ConfigError(f"state/wind must have a norm <= {_validate.MAX_WIND_SPEED:g} m/s (got {st.wind.tolist()})")
         check("state/clock", st.clock, low=0.0, high=_validate.MAX_STEPS)
         check("state/work", st.work, low=-_validate.MAX_HISTORY, high=_validate.MAX_HISTORY)
-        check("state/count", st.count, low=0, high=_validate.MAX_STEPS)
+        check("state/count", st.count, low=0, high=_validate.MAX_STEPS if st.work.shape[0] else 0)
         super()._check_state()
 
     def energy(self) -> dict[str, float]:

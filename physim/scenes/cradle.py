@@ -515,13 +515,13 @@ def build_cradle(n_balls: int = 5, radius: float = 0.2, mass=3.0, rod_length: fl
     if isinstance(mass, (list, tuple, np.ndarray)):
         if isinstance(mass, np.ndarray) and mass.ndim != 1:
             raise ConfigError(f"mass must be one number or a list of n_balls={n_balls} numbers (got shape {mass.shape})")
-        masses = np.array([_validate.positive(f"mass[{k}]", m, high=1e6) for k, m in enumerate(list(mass))])
+        masses = np.array([_validate.number(f"mass[{k}]", m, low=1e-6, high=1e6) for k, m in enumerate(list(mass))])
         if masses.shape != (n_balls,):
             raise ConfigError(f"mass must be one number or a list of n_balls={n_balls} numbers "
                               f"(got {masses.shape[0]})")
         mass_param = masses.tolist()
     else:
-        mass_param = _validate.positive("mass", mass, high=1e6)
+        mass_param = _validate.number("mass", mass, low=1e-6, high=1e6)
         masses = np.full(n_balls, mass_param)
     rod_length = _validate.positive("rod_length", rod_length, high=1000.0)
     if pivot_spacing is None:
@@ -582,7 +582,7 @@ class NewtonsCradle(Scene):
     radius : float
         Ball radius, m (default 0.2).
     mass : float or list of float
-        Mass of every ball or of each ball (n_balls values), kg (default 3).
+        Mass of every ball or of each ball (n_balls values), kg (default 3; 1e-6 to 1e6).
     rod_length : float
         Pivot to ball centre, m (default 3.2).
     pivot_spacing : float or None
@@ -705,7 +705,7 @@ class NewtonsCradle(Scene):
         reach = _validate.MAX_SPEED / self.model.length  # rad/s of a ball at MAX_SPEED
         check("state/angular_velocities", st.angular_velocities, low=-reach, high=reach)
         check("state/impacts", st.impacts, low=0, high=_validate.MAX_STEPS)
-        check("state/history_count", st.history_count, low=0, high=_validate.MAX_STEPS)
+        check("state/history_count", st.history_count, low=0, high=_validate.MAX_STEPS if st.history.shape[0] else 0)
         check("state/history_step", st.history_step, low=0.0, high=1.0)
         check("state/history", st.history, low=-_validate.MAX_HISTORY, high=_validate.MAX_HISTORY)
         reason = Scene._divergence(self)

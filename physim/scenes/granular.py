@@ -121,6 +121,9 @@ MIN_RADIUS = 0.01
 #: Largest density (kg/m^3, four times osmium's) and DEM spring constant (N/m): beyond them the
 #: energies of a full box leave what float64 sums resolve, and the DEM substep would be ~1 ns.
 MAX_DENSITY = 1.0e5
+#: Smallest density (kg/m^3, a thousandth of air's): a lighter grain's 1/m leaves float64's
+#: resolution of a contact's shares.
+MIN_DENSITY = 1.0e-3
 MAX_STIFFNESS = 1.0e12
 #: Gap (fraction of the radius) between a new particle and the emitter / its lattice neighbours.
 GAP = 0.1
@@ -1672,7 +1675,7 @@ def build_granular(n_particles: int = 2000, radius: float = 0.05, density: float
     """Validate the parameters and build the frozen :class:`GranularModel` (see :class:`Granular`)."""
     n_particles = _validate.integer("n_particles", n_particles, low=1, high=10_000_000)
     radius = _validate.number("radius", radius, low=MIN_RADIUS, high=0.5)
-    density = _validate.positive("density", density, high=MAX_DENSITY)
+    density = _validate.number("density", density, low=MIN_DENSITY, high=MAX_DENSITY)
     restitution = _validate.number("restitution", restitution, low=0.0, high=1.0)
     friction = _validate.number("friction", friction, low=0.0, high=10.0)
     static_friction = friction if static_friction is None else _validate.number(
@@ -1935,7 +1938,8 @@ class Granular(Scene):
     radius : float
         Particle radius r (m, default 0.05; MIN_RADIUS = 0.01 to 0.5).
     density : float
-        kg/m^3 (default 2500, glass); the mass is density 4/3 pi r^3 (1.31 kg by default).
+        kg/m^3 (default 2500, glass; MIN_DENSITY = 1e-3 to MAX_DENSITY = 1e5); the mass is
+        density 4/3 pi r^3 (1.31 kg by default).
     emitter_rate : float
         Particles per second the emitter releases (default 150).  Settable between steps via
         :attr:`emitter_rate`; kept in the state, so checkpoints carry it.
@@ -1959,9 +1963,10 @@ class Granular(Scene):
     iterations : int
         Jacobi iterations per substep (pbd, default 2).
     stiffness : float
-        DEM normal spring constant k (N/m, default 1e6: dt_crit = 3.6 ms at the default mass).
+        DEM normal spring constant k (N/m, default 1e6: dt_crit = 3.6 ms at the default mass;
+        at most MAX_STIFFNESS = 1e12).
     gravity : 3 floats
-        m/s^2 (default (0, -9.81, 0)).
+        m/s^2 (default (0, -9.81, 0)), of norm <= 1e4.
     prefill : bool
         Start with all particles as a jittered block on the floor instead of pouring.
     seed : int
@@ -2048,7 +2053,7 @@ class Granular(Scene):
         check("state/emitter_rate", st.emitter_rate, low=0.0, high=1.0e6)
         check("state/emitter_debt", st.emitter_debt, low=0.0, high=float(m.emitter_slots))
         check("state/neighbours_valid", st.neighbours_valid, allowed=(0, 1))
-        check("state/integrator_steps", st.integrator_steps, low=0, high=_validate.MAX_STEPS)
+        check("state/integrator_steps", st.integrator_steps, low=0, high=_validate.MAX_STEPS if st.work.shape[0] else 0)
         check("state/asleep", st.asleep, allowed=(0, 1))
         check("state/slow_seconds", st.slow_seconds, low=0.0, high=_validate.MAX_STEPS)
         check("state/anchor_partners", st.anchor_partners[:n], low=-1, high=n - 1)
