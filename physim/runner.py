@@ -378,11 +378,7 @@ def run_steps(scene, total_steps: int, dt: float, out: Path, *, steps_per_checkp
                 bar.update(scene.steps)
         except SimulationDiverged as error:
             bar.close()
-            reason = _save(scene, out)
-            if reason is None:
-                _report(f"{error}; last good state ({_where(scene)}) saved to {out}")
-            else:
-                _report(f"{error}; the last good state ({_where(scene)}) could not be saved to {out} ({reason})")
+            _report(f"{error}; the last good state ({_where(scene)}) {_save_and_say(scene, out)}")
             return EXIT_DIVERGED
         except KeyboardInterrupt:  # a second Ctrl-C, inside a step: the state may be half-updated
             bar.close()
@@ -390,11 +386,7 @@ def run_steps(scene, total_steps: int, dt: float, out: Path, *, steps_per_checkp
             return EXIT_INTERRUPTED
         bar.close()
         if interrupt.requested and scene.steps < total_steps:
-            reason = _save(scene, out)
-            if reason is None:
-                _report(f"interrupted at {_where(scene)}; state saved to {out}")
-            else:
-                _report(f"interrupted at {_where(scene)}; the state could not be saved to {out} ({reason})")
+            _report(f"interrupted at {_where(scene)}; the state {_save_and_say(scene, out)}")
             return EXIT_INTERRUPTED
         reason = _save(scene, out)
     if reason is not None:
@@ -405,11 +397,15 @@ def run_steps(scene, total_steps: int, dt: float, out: Path, *, steps_per_checkp
 
 def _stop_after_export_failure(scene, out: Path, frame: Path, error: OSError) -> int:
     """Report a failed OBJ frame and save the state, so the run can be resumed from it."""
-    reason = _save(scene, out)
-    saved = f"state saved to {out}" if reason is None else f"the state could not be saved to {out} ({reason})"
     _report(f"could not write the OBJ frame {str(frame)!r} ({error.strerror or error}); stopped at "
-            f"{_where(scene)}; {saved}")
+            f"{_where(scene)}; the state {_save_and_say(scene, out)}")
     return EXIT_WRITE_FAILED
+
+
+def _save_and_say(scene, out: Path) -> str:
+    """Save ``scene`` to ``out``; return "saved to OUT" or "could not be saved to OUT (why)"."""
+    reason = _save(scene, out)
+    return f"saved to {out}" if reason is None else f"could not be saved to {out} ({reason})"
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -426,9 +422,6 @@ def run_command(args: argparse.Namespace) -> int:
         check_output_file(args.out)
         scene = _build_scene(scene_class, args)
         start_steps = scene.steps
-        if not (isinstance(start_steps, int) and start_steps >= 0 and math.isfinite(scene.time)):
-            raise ConfigError(f"--resume {str(args.resume)!r}: the checkpoint's time or step count is invalid "
-                              f"(t = {scene.time!r}, {start_steps!r} steps)")
         if args.export_obj is not None and (args.resume is None or start_steps < total_steps):
             _prepare_export_folder(args.export_obj)
     except ConfigError as error:
