@@ -2043,8 +2043,8 @@ class Granular(Scene):
     def _check_state(self) -> None:
         """The counts, flags, indices and the particle numbering of a state read from a file,
         the emitted particles inside the box (grown by one radius: contacts overlap a little; a
-        "dem" rest position may stay parked)
-        and the parked slots where :func:`parking_positions` puts them; then the base checks."""
+        "dem" rest position may stay parked) and the parked slots where :func:`parking_positions`
+        puts them; then the base checks."""
         m, st = self.model, self.state
         n_total = m.n_particles
         check = _validate.state_values
