@@ -18,7 +18,7 @@ reported).  Why not on the generic path: measured at 2 threads it was 3.8x NumPy
 moment (standalone script, best of 20) but 0.9-1.7x with ~7 other busy processes on the 2 cores, where the extra
 pass that writes and re-reads the acceleration array and the wait for the slower thread weigh
 most; the fused kernel measured 3.5-4.1x there.  Compile time of every kernel with a cold Numba
-cache and the warm-cache ``import physim`` time are measured in fresh subprocesses and printed.
+cache is measured in a fresh subprocess and printed (the warm start: bench/test_startup.py).
 
 Bytes per step (N particles, 24 bytes per (3,) float64 row):
   numpy   v += g dt (read v, write v), v dt (read v, write a temporary), x += t (read x and t,
@@ -174,9 +174,6 @@ for parallel in (False, True):
 print(json.dumps(seconds))
 """
 
-IMPORT_SCRIPT = "import time; start = time.perf_counter(); import physim; print(time.perf_counter() - start)"
-
-
 def test_compile_time_cold_cache(benchmark):
     """First-call compile seconds of each kernel in a fresh process with an empty Numba cache."""
     benchmark.group = "integrators: compile and import"
@@ -192,20 +189,3 @@ def test_compile_time_cold_cache(benchmark):
     benchmark.extra_info["size"] = "6 methods, serial + parallel"
     benchmark.extra_info["compile_seconds"] = results
     print("\ncold-cache compile seconds:", results, f"total {sum(results.values()):.1f} s")
-
-
-def test_import_time_warm_cache(benchmark):
-    """``import physim`` in a fresh interpreter (warm OS and Numba caches): must stay under 1 s."""
-    benchmark.group = "integrators: compile and import"
-    subprocess.run([sys.executable, "-c", IMPORT_SCRIPT], check=True, capture_output=True)  # warm the caches
-    seconds = []
-
-    def import_physim():
-        output = subprocess.run([sys.executable, "-c", IMPORT_SCRIPT], check=True, capture_output=True, text=True)
-        seconds.append(float(output.stdout))
-
-    benchmark.pedantic(import_physim, rounds=5, iterations=1, warmup_rounds=0)
-    benchmark.extra_info["size"] = "fresh interpreter"
-    benchmark.extra_info["import_seconds"] = round(min(seconds), 4)
-    print(f"\nwarm import physim: {min(seconds) * 1e3:.1f} ms (best of 5)")
-    assert min(seconds) < 1.0

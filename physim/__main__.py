@@ -50,7 +50,8 @@ def _demo(arguments: argparse.Namespace) -> int:
     from .study import energy_drift, work_precision
 
     print(f"physim demo: {arguments.periods:g} periods of each problem with each integrator "
-          "(first runs compile the kernels, a few seconds)\n")
+          "(every run first compiles the integrator kernels for each force law, which Numba cannot "
+          "cache: about 20 s)\n")
     for title, problem, dt in _demo_problems():
         t_end = arguments.periods * problem.period
         n_steps = round(t_end / dt)

@@ -99,7 +99,7 @@ MODELS = ("pbd", "dem")
 #: Substeps per step when not given: PBD is stable at 1/60 s with a few, DEM must resolve
 #: every contact (about ten substeps per contact duration with the default stiffness).  PBD's 6
 #: keep the 20 s pour's deepest overlap at ~1% of r and the rebounds within 0.1% of e^2 h
-#: (``_rebound_speed``); 8 cost a third more (docs/physics/granular.md, "Tenth session").
+#: (``_rebound_speed``); 8 cost a third more (docs/physics/granular.md, "Cost and accuracy").
 DEFAULT_SUBSTEPS = {"pbd": 6, "dem": 50}
 #: Jacobi over-relaxation of the averaged particle-particle corrections (Macklin et al. 2014).
 RELAXATION = 1.5
@@ -192,7 +192,7 @@ HOLDING_SUPPORTS = 2
 #: degrees, or one of them is straight below it (``_surrounded``).  Otherwise it would roll off
 #: to the open side: a particle on a flank resting on two supports, both on its downhill side,
 #: was held by friction until a neighbour stirred, then fell (seconds after the pile seemed at
-#: rest; docs/physics/granular.md, "Tenth session").  The slack keeps a particle in a groove
+#: rest; docs/physics/granular.md, "Rolling").  The slack keeps a particle in a groove
 #: between two contacts on nearly opposite sides.
 HOLD_SLACK = 10.0
 #: Contact points the test keeps per particle (a particle with more touches them all around:
@@ -1958,7 +1958,7 @@ class Granular(Scene):
         The :mod:`physim.integrators` method of ``"dem"`` (default ``"ab2"``, the thesis's).
         ``"pbd"`` always predicts with symplectic Euler, which its projection is built on.
     substeps : int or None
-        Substeps per step (default 8 for pbd, 50 for dem).  For dem the substep must not
+        Substeps per step (default 6 for pbd, 50 for dem).  For dem the substep must not
         exceed ``critical_dt`` = pi sqrt(m/k): :meth:`step` raises ConfigError otherwise.
     iterations : int
         Jacobi iterations per substep (pbd, default 2).
