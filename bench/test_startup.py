@@ -11,6 +11,11 @@ Goals (issue 26): ``import physim`` < 0.2 s; import + ``Granular()`` / ``Newtons
 ``Cloth()`` + one 1/60 s step < 1 s, checked on the median of the rounds.  The benchmark's own
 time per round is the whole process (interpreter start and exit included); the split into
 import, build and first step is listed with it.
+
+The baseline row is the floor under every scene: a process that imports NumPy and Numba and
+calls one cached one-line kernel.  It pays Numba's import and the set-up of its compiler target
+on the first cached load (which imports ``scipy.linalg`` for Numba's BLAS check when SciPy is
+installed), as every scene does.
 """
 
 from __future__ import annotations
@@ -48,6 +53,28 @@ scene.step(1 / 60)
 stepped = time.perf_counter()
 print(json.dumps({"import": imported - start, "build": built - imported, "first step": stepped - built,
                   "total": stepped - start}))
+"""
+
+
+FLOOR_MODULE = """
+import numba
+
+
+@numba.njit(cache=True)
+def one(x):
+    return x + 1
+"""
+
+FLOOR_SCRIPT = """
+import json, sys, time
+start = time.perf_counter()
+import numpy, numba
+imported = time.perf_counter()
+sys.path.insert(0, %r)
+import startup_floor
+startup_floor.one(1)
+loaded = time.perf_counter()
+print(json.dumps({"import": imported - start, "first cached load": loaded - imported, "total": loaded - start}))
 """
 
 
@@ -89,3 +116,14 @@ def test_first_step_warm(benchmark, scene):
     assert_goal(medians["total"] < FIRST_STEP_GOAL_SECONDS,
                 f"{scene}: import + build + first step took {medians['total']:.3f} s "
                 f"(goal < {FIRST_STEP_GOAL_SECONDS} s)")
+
+
+def test_numba_floor_warm(benchmark, tmp_path):
+    benchmark.group = "start-up: warm cache"
+    (tmp_path / "startup_floor.py").write_text(FLOOR_MODULE)
+    medians = timed_rounds(benchmark, FLOOR_SCRIPT % str(tmp_path))
+    benchmark.extra_info["size"] = "import numpy, numba + 1 cached kernel"
+    benchmark.extra_info["role"] = "baseline"
+    benchmark.extra_info["median_seconds"] = medians
+    print("\nNumba's floor: " + ", ".join(f"{part} {seconds:.3f} s" for part, seconds in medians.items())
+          + f" (medians of {ROUNDS})")

@@ -21,9 +21,9 @@ and measured energy behaviour are in docs/physics/integrators.md.
 
 Why kernels take ``accel`` as an argument: one kernel per method serves every force law.  Numba
 cannot cache a function whose argument is another jitted function (the cache key holds its
-address), so these kernels compile once per process and force law (~0.3-1 s); the force
-kernels themselves are cached.  Coefficients (h, h/2, ...) come precomputed in the array's
-dtype, so float32 state stays float32.
+address), so these kernels compile once per process and force law (~0.3-1.3 s, more for the
+first compilation of a process); the force kernels themselves are cached.  Coefficients (h,
+h/2, ...) come precomputed in the array's dtype, so float32 state stays float32.
 """
 
 from __future__ import annotations
