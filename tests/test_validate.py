@@ -108,6 +108,26 @@ def test_set_num_threads_rejects(n):
         physim.set_num_threads(n)
 
 
+def test_set_num_threads_names_the_started_threads():
+    import numba
+
+    started = numba.config.NUMBA_NUM_THREADS
+    with pytest.raises(ConfigError, match=rf"^n must be an integer in \[1, {started}\] \(got {started + 1}\); "
+                                          rf"this process started {started} Numba thread\(s\) \(set NUMBA_NUM_THREADS"):
+        physim.set_num_threads(started + 1)
+
+
+def test_import_physim_loads_neither_numpy_nor_numba():
+    import subprocess
+    import sys
+
+    script = ("import sys, physim; before = sorted({'numpy', 'numba'} & set(sys.modules)); "
+              "names = (physim.DrawList.__name__, physim.FixedStepper.__name__, physim.integrate.__name__); "
+              "print(before, names, 'numba' in sys.modules)")
+    output = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+    assert output.split() == ["[]", "('DrawList',", "'FixedStepper',", "'integrate')", "True"]
+
+
 def test_unknown_attribute():
     with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
         physim.nonsense  # noqa: B018
