@@ -1,9 +1,10 @@
 """Every Python example in the docs runs as written, at 1 and at 2 threads (so the pages stay true).
 
-The pages are README.md, docs/*.md and docs/physics/*.md; docs/viewer.md's examples need a
-display or EGL and are run by tests/test_viewer.py.  NUMBA_NUM_THREADS is fixed when Numba
-starts, so each page runs once per thread count in a fresh interpreter (tests/_threads.py), all
-its blocks in one process, each block in a namespace of its own.
+The pages are README.md, docs/*.md and docs/physics/*.md, except docs/viewer.md, whose examples
+need the viewer's extras and an OpenGL context and belong with the viewer's tests.
+NUMBA_NUM_THREADS is fixed when Numba starts, so each page runs once per thread count in a fresh
+interpreter (tests/_threads.py), all its blocks in one process, each block in a namespace of its
+own.
 """
 
 import json
@@ -56,7 +57,7 @@ def test_the_pages_with_examples():
 def test_examples_run(page, threads):
     script = f"import sys; sys.argv[1:] = {[json.dumps(EXAMPLES[page]), page]!r}\n{RUNNER}"
     try:
-        results = json.loads(output_with_threads(script, threads))
+        results = json.loads(output_with_threads(script, threads).splitlines()[-1])
     except subprocess.CalledProcessError as error:
         pytest.fail(f"{page} at {threads} thread(s):\n{error.stderr}")
     assert len(results) == len(EXAMPLES[page])
