@@ -1,6 +1,7 @@
-"""Save and load a scene's parameters and state (.npz, ``allow_pickle=False``).
+"""Checkpoint files: a scene's parameters, clock and state arrays (.npz, ``allow_pickle=False``).
 
-A checkpoint holds::
+This module is plain file I/O and knows no scene: :meth:`physim.scenes.base.Scene.save` and
+``Scene.load`` combine it with a scene's state.  A checkpoint holds::
 
     format_version   int, CHECKPOINT_VERSION
     scene            the scene's ``scene_name``
@@ -8,10 +9,10 @@ A checkpoint holds::
     time, steps      simulated seconds and steps taken
     state/<field>    every array of the scene's state
 
-Loading rebuilds the scene from ``params`` (so the model is re-derived, not trusted from disk)
-and copies the state arrays in after checking their shapes and dtypes: stepping a loaded scene
-gives bitwise the same states as never having stopped.  A save writes a temporary file in the
-same folder and renames it, so a crash or a failed save never leaves a half-written checkpoint.
+:func:`read` checks the header's types and values and that the file is an .npz of plain arrays;
+the arrays' shapes, dtypes and values are the scene's to check.  :func:`write` writes a
+temporary file in the same folder and renames it, so a crash or a failed save never leaves a
+half-written checkpoint.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import json
 import os
 import tempfile
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,29 +33,52 @@ CHECKPOINT_VERSION = 1
 _STATE_PREFIX = "state/"
 
 
-def save_scene(scene, path) -> None:
-    """Write ``scene`` to ``path`` atomically (temporary file, then rename)."""
-    from .scenes.base import state_arrays
+@dataclass(frozen=True)
+class Checkpoint:
+    """The contents of a checkpoint file.
 
+    Attributes
+    ----------
+    scene : str
+        The ``scene_name`` of the scene class that wrote it.
+    params : dict
+        Its constructor arguments (from JSON).
+    time : float
+        Simulated seconds (>= 0).
+    steps : int
+        Steps taken (0 .. 2**53).
+    arrays : dict of str -> ndarray
+        The state arrays by field name.
+    """
+
+    scene: str
+    params: dict
+    time: float
+    steps: int
+    arrays: dict
+
+
+def write(path, scene: str, params: dict, time: float, steps: int, arrays: dict) -> None:
+    """Write a checkpoint to ``path`` atomically (temporary file, then rename)."""
     path = _validate.path("path", path)
     try:
-        params_json = json.dumps(scene.params, sort_keys=True)
+        params_json = json.dumps(params, sort_keys=True)
     except TypeError as error:
         raise ConfigError(f"scene params must be JSON-serialisable to save ({error})") from None
-    arrays = {
+    contents = {
         "format_version": np.array(CHECKPOINT_VERSION, dtype=np.int64),
-        "scene": np.array(scene.scene_name),
+        "scene": np.array(scene),
         "params": np.array(params_json),
-        "time": np.array(scene.time, dtype=np.float64),
-        "steps": np.array(scene.steps, dtype=np.int64),
+        "time": np.array(time, dtype=np.float64),
+        "steps": np.array(steps, dtype=np.int64),
     }
-    for name, array in state_arrays(scene.state).items():
-        arrays[_STATE_PREFIX + name] = array
+    for name, array in arrays.items():
+        contents[_STATE_PREFIX + name] = array
     folder = path.parent if str(path.parent) else Path(".")
     handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=folder)
     try:
         with os.fdopen(handle, "wb") as stream:
-            np.savez(stream, **arrays)
+            np.savez(stream, **contents)
             stream.flush()
             os.fsync(stream.fileno())
         os.replace(temporary, path)
@@ -89,23 +114,19 @@ def _read(path: Path) -> dict[str, np.ndarray]:
         raise ConfigError(f"checkpoint {str(path)!r} is corrupt or truncated ({error})") from None
 
 
-def load_scene(scene_class, path):
-    """Rebuild a ``scene_class`` from a checkpoint written by :func:`save_scene`.
+def read(path) -> Checkpoint:
+    """Read the checkpoint at ``path``.
 
-    Nothing in the file is trusted: the header's types, the parameters (through the scene's
-    constructor, as strictly as a call by hand), every state array's dtype and shape, and its
-    values (``Scene._check_state``: finite, counts within capacity, indices inside their
-    arrays, permutations being permutations, magnitudes within :mod:`physim._validate`'s
-    limits) are checked before the scene is returned.
+    Nothing in the file is trusted: a missing file, anything but an .npz of plain arrays (a
+    .npy, random bytes, an empty or truncated file, pickled objects), a missing header entry or
+    one of the wrong type, params that are not a JSON object, a negative or non-finite time and
+    a step count outside 0 .. 2**53 are each a ConfigError.
 
     Raises
     ------
     ConfigError
-        The file is missing, truncated or corrupt, of another format version or another
-        scene, or its arrays do not fit the scene its parameters describe.
+        With the reason the file cannot be a checkpoint.
     """
-    from .scenes.base import state_arrays
-
     path = _validate.path("path", path)
     contents = _read(path)
     for key in ("format_version", "scene", "params", "time", "steps"):
@@ -114,9 +135,7 @@ def load_scene(scene_class, path):
     version = _scalar(contents, "format_version", "iu", "an integer")
     if version != CHECKPOINT_VERSION:
         raise ConfigError(f"checkpoint format_version is {version}; this physim reads version {CHECKPOINT_VERSION}")
-    scene_name = _scalar(contents, "scene", "U", "a string")
-    if scene_name != scene_class.scene_name:
-        raise ConfigError(f"checkpoint holds a {scene_name!r} scene, not {scene_class.scene_name!r}")
+    scene = _scalar(contents, "scene", "U", "a string")
     try:
         params = json.loads(_scalar(contents, "params", "U", "a JSON string"))
     except (ValueError, RecursionError) as error:  # JSONDecodeError is a ValueError, as is a 5000-digit int
@@ -126,26 +145,5 @@ def load_scene(scene_class, path):
     time = _validate.number("checkpoint time", _scalar(contents, "time", "f", "a float"), low=0.0)
     steps = _validate.integer("checkpoint steps", _scalar(contents, "steps", "iu", "an integer"),
                               low=0, high=_validate.MAX_STEPS)
-    try:
-        scene = scene_class(**params)
-    except TypeError as error:  # an unknown keyword
-        raise ConfigError(f"checkpoint params do not fit {scene_class.__name__} ({error})") from None
-    except ConfigError as error:
-        raise ConfigError(f"checkpoint params: {error}") from None
-    state = state_arrays(scene.state)
-    unknown = sorted(set(name[len(_STATE_PREFIX):] for name in contents if name.startswith(_STATE_PREFIX)) - set(state))
-    if unknown:
-        raise ConfigError(f"checkpoint has state arrays a {scene_class.scene_name} scene does not have: {unknown}")
-    for name, array in state.items():
-        stored = contents.get(_STATE_PREFIX + name)
-        if stored is None:
-            raise ConfigError(f"checkpoint lacks state array {name!r}")
-        if stored.shape != array.shape or stored.dtype != array.dtype:
-            raise ConfigError(
-                f"checkpoint state {name!r} has shape {stored.shape} dtype {stored.dtype}; "
-                f"the scene needs {array.shape} {array.dtype}")
-        np.copyto(array, stored)
-    scene._check_state()
-    scene.time = time
-    scene.steps = steps
-    return scene
+    arrays = {name[len(_STATE_PREFIX):]: array for name, array in contents.items() if name.startswith(_STATE_PREFIX)}
+    return Checkpoint(scene, params, time, steps, arrays)

@@ -27,7 +27,7 @@ from typing import Any, ClassVar
 import numba
 import numpy as np
 
-from .. import _validate
+from .. import _validate, checkpoint
 from ..draw import DrawList
 from ..errors import ConfigError, SimulationDiverged
 
@@ -257,17 +257,52 @@ class Scene(abc.ABC):
         return digest.hexdigest()
 
     def save(self, path) -> None:
-        """Write parameters, time and state to ``path`` (.npz).  See :mod:`physim.checkpoint`."""
-        from ..checkpoint import save_scene
-
-        save_scene(self, path)
+        """Write parameters, time and state to ``path`` (.npz), atomically.  See
+        :mod:`physim.checkpoint` for the format."""
+        checkpoint.write(path, self.scene_name, self.params, self.time, self.steps, state_arrays(self.state))
 
     @classmethod
     def load(cls, path):
-        """Rebuild a scene saved by :meth:`save`; stepping it continues bit for bit."""
-        from ..checkpoint import load_scene
+        """Rebuild a scene saved by :meth:`save`; stepping it continues bit for bit.
 
-        return load_scene(cls, path)
+        Nothing in the file is trusted: the header (:func:`physim.checkpoint.read`), the
+        parameters (through the constructor, as strictly as a call by hand), every state array's
+        dtype and shape, and its values (:meth:`_check_state`: finite, counts within capacity,
+        indices inside their arrays, permutations being permutations, magnitudes within
+        :mod:`physim._validate`'s limits) are checked before the scene is returned; the model
+        is re-derived from the parameters, never read.
+
+        Raises
+        ------
+        ConfigError
+            If the file is not a checkpoint of this scene class, or any of the above fails.
+        """
+        saved = checkpoint.read(path)
+        if saved.scene != cls.scene_name:
+            raise ConfigError(f"checkpoint holds a {saved.scene!r} scene, not {cls.scene_name!r}")
+        try:
+            scene = cls(**saved.params)
+        except TypeError as error:  # an unknown keyword
+            raise ConfigError(f"checkpoint params do not fit {cls.__name__} ({error})") from None
+        except ConfigError as error:
+            raise ConfigError(f"checkpoint params: {error}") from None
+        state = state_arrays(scene.state)
+        unknown = sorted(set(saved.arrays) - set(state))
+        if unknown:
+            raise ConfigError(f"checkpoint has state arrays a {cls.scene_name} scene does not have: {unknown}")
+        for name, array in state.items():
+            stored = saved.arrays.get(name)
+            if stored is None:
+                raise ConfigError(f"checkpoint lacks state array {name!r}")
+            if stored.shape != array.shape or stored.dtype != array.dtype:
+                raise ConfigError(
+                    f"checkpoint state {name!r} has shape {stored.shape} dtype {stored.dtype}; "
+                    f"the scene needs {array.shape} {array.dtype}")
+            np.copyto(array, stored)
+        scene._check_state()
+        scene.time = saved.time
+        scene.steps = saved.steps
+        return scene
 
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.params.items())
