@@ -188,7 +188,7 @@ def weights(inv_mass, pairs, compliance, inverse_h2, out):
         out[k, 1] = wj * inverse
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _move_apart(flat, a, b, si, sj, dx, dy, dz):
     """x_i += si d, x_j -= sj d: the two particles' corrections along d, on the flat positions
     ``flat`` (3N,) with ``a`` = 3 i and ``b`` = 3 j as unsigned integers (see :func:`_project_range`)."""
@@ -200,7 +200,7 @@ def _move_apart(flat, a, b, si, sj, dx, dy, dz):
     flat[b + np.uint64(2)] -= sj * dz
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _offset(index):
     """3 index as an unsigned integer: the first coordinate of a particle in flat (3N,) positions."""
     return np.uint64(3) * np.uint64(index)

@@ -87,19 +87,19 @@ def _pointer(context, builder, array_type, array, index):
     return cgutils.get_item_pointer(context, builder, array_type, structure, [index])
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def claim(counters, phase, part, parts):
     """True for the one caller that takes ``part`` of ``phase`` (of ``parts`` parts)."""
     return _fetch_add(counters, phase * (parts + 1) + part, 1) == 0
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def finish(counters, phase, parts):
     """Count one claimed part of ``phase`` as done (after its writes)."""
     _fetch_add(counters, phase * (parts + 1) + parts, 1)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def wait(counters, phase, parts):
     """Return once all ``parts`` parts of ``phase`` are done."""
     done = phase * (parts + 1) + parts

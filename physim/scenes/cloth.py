@@ -145,7 +145,7 @@ def _vertex_triangles(triangles: np.ndarray, n: int) -> tuple[np.ndarray, np.nda
 # never write to the same memory, so the result does not depend on how the range is split.
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _chunk(start, end, chunk, chunks):
     """Bounds of chunk ``chunk`` of ``chunks`` equal parts of ``[start, end)``."""
     size = end - start
@@ -156,7 +156,7 @@ def _chunk(start, end, chunk, chunks):
 # Contacts with the ground and static shapes (a particle is a sphere of radius ``margin``)
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _push_out(x, previous, i, depth, normal, friction):
     """Move particle i out by ``depth`` along ``normal``; Coulomb friction on its substep slip."""
     nx, ny, nz = normal
@@ -618,7 +618,7 @@ def _finish_range(start, end, x, v, previous, inv_mass, inverse_h, margin, frict
     _velocities_range(start, end, x, v, previous, inv_mass, inverse_h)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _take(counters, phase, worker, turn, parts, start, end):
     """Whether a worker takes the part it tries on its ``turn``-th try in ``phase`` (its own first),
     and that part's range of ``[start, end)``."""
@@ -627,7 +627,7 @@ def _take(counters, phase, worker, turn, parts, start, end):
     return workshare.claim(counters, phase, part, parts), low, high
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _next_phase(counters, phase, parts):
     """Wait until every part of ``phase`` is done; the next phase."""
     workshare.wait(counters, phase, parts)
@@ -819,7 +819,7 @@ def _to_columns(x, v, columns):
             columns[3 + axis, i] = v[i, axis]
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _family_row(columns, totals, family, row, nx, ny, rest, stiffness, damping):
     """Add the forces of the springs of ``family`` that start in ``row`` to the force totals of
     their two ends: ``totals`` (4, 3, nx) holds rows ``r`` at ``r % 3`` (a ring of three rows,
@@ -872,7 +872,7 @@ def _family_row(columns, totals, family, row, nx, ny, rest, stiffness, damping):
             mine[2, first + column_step + t] += scratch[2, t]
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _start_totals(totals, vertex_forces, row, nx, ny):
     """Start the ring slot of ``row`` (see :func:`_family_row`) from the row's wind forces."""
     if row < ny:
@@ -1011,7 +1011,7 @@ def _contact_velocities(x, v, previous, touched, inverse_h):
     return moved
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def _substep_contacts(x, v, previous, inv_mass, h, count, self_collision, neighbours, counts, thickness,
                       self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes,
                       corrections, touched, chunks):
