@@ -819,7 +819,7 @@ def _to_columns(x, v, columns):
             columns[3 + axis, i] = v[i, axis]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _family_row(columns, totals, family, row, nx, ny, rest, stiffness, damping):
     """Add the forces of the springs of ``family`` that start in ``row`` to the force totals of
     their two ends: ``totals`` (4, 3, nx) holds rows ``r`` at ``r % 3`` (a ring of three rows,
