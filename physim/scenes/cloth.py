@@ -819,6 +819,8 @@ def _to_columns(x, v, columns):
             columns[3 + axis, i] = v[i, axis]
 
 
+# Inlined by Numba, not left to LLVM's cost model: each of the six calls in _springs_rows then
+# runs with its family's offsets as constants.
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _family_row(columns, totals, family, row, nx, ny, rest, stiffness, damping):
     """Add the forces of the springs of ``family`` that start in ``row`` to the force totals of
