@@ -28,6 +28,7 @@ dtype, so float32 state stays float32.
 
 from __future__ import annotations
 
+import types
 from dataclasses import dataclass
 from typing import Callable
 
@@ -222,8 +223,19 @@ def _symplectic_euler_uniform(x, v, acceleration, c):
         xf[j + 2] += h * velocity
 
 
+def _renamed(function, name: str):
+    """A copy of ``function`` called ``name``.  Numba names a cache entry after the function and
+    not after its compile options, so a serial and a parallel kernel cached from one function
+    would load each other's machine code: each gets its own name."""
+    copy = types.FunctionType(function.__code__, function.__globals__, name, function.__defaults__,
+                              function.__closure__)
+    copy.__qualname__ = name
+    return copy
+
+
 _symplectic_euler_uniform_serial = numba.njit(cache=True)(_symplectic_euler_uniform)
-_symplectic_euler_uniform_parallel = numba.njit(cache=True, parallel=True)(_symplectic_euler_uniform)
+_symplectic_euler_uniform_parallel = numba.njit(cache=True, parallel=True)(
+    _renamed(_symplectic_euler_uniform, "_symplectic_euler_uniform_parallel"))
 
 
 def symplectic_euler_uniform(x: np.ndarray, v: np.ndarray, acceleration: np.ndarray, c: np.ndarray) -> None:

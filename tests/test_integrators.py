@@ -256,3 +256,26 @@ def test_fused_uniform_step_equals_the_generic_step(n, dtype):
         symplectic_euler_uniform(fused_x, fused_v, gravity, c)
     assert fused_x.dtype == dtype
     assert np.array_equal(fused_x, x) and np.array_equal(fused_v, v)
+
+
+def test_serial_and_parallel_uniform_kernels_cache_their_own_code(tmp_path):
+    """Numba keys a cache entry by the function, not by parallel=True: the fused kernel's two
+    compilations must be two entries, or the second to run would load the first's code."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from physim import integrators as i
+x, v = np.zeros((8, 3)), np.zeros((8, 3))
+g, c = np.array([0.0, -9.81, 0.0]), i.coefficients(0.01, np.float64)
+i._symplectic_euler_uniform_serial(x, v, g, c)
+i._symplectic_euler_uniform_parallel(x, v, g, c)
+print(sum(i._symplectic_euler_uniform_parallel.stats.cache_hits.values()),
+      sum(i._symplectic_euler_uniform_parallel.stats.cache_misses.values()))
+"""
+    environment = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=environment)
+    assert out.stdout.split() == ["0", "1"]  # compiled, not loaded from the serial kernel's entry
+    assert len(list(tmp_path.rglob("*_symplectic_euler_uniform*.nbi"))) == 2
