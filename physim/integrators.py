@@ -19,15 +19,19 @@ editing x or v by hand.  ``x``, ``v`` and ``work`` must be C-contiguous: the ker
 as flat (3N,) views (one vectorised loop per stage).  The equations, orders, stability limits
 and measured energy behaviour are in docs/physics/integrators.md.
 
-Why kernels take ``accel`` as an argument: one kernel per method serves every force law.  Numba
-cannot cache a function whose argument is another jitted function (the cache key holds its
-address), so these kernels compile once per process and force law (~0.3-1 s); the force
-kernels themselves are cached.  Coefficients (h, h/2, ...) come precomputed in the array's
-dtype, so float32 state stays float32.
+Why kernels take ``accel`` as an argument: one kernel per method serves every force law.
+:func:`integrate` and :meth:`Integrator.run` pass it as a first-class function of a fixed
+signature (``numba.types.FunctionType``), so their kernels are compiled once per method, dtype
+and signature of ``args`` and then cached on disk like every other kernel; only the force law
+itself compiles in a new process when it is not cached.  (A kernel that takes the dispatcher
+itself cannot be cached: its type holds that one function.)  The scenes call
+:meth:`Integrator.step` with their own force kernels, compiled once per process.  Coefficients
+(h, h/2, ...) come precomputed in the array's dtype, so float32 state stays float32.
 """
 
 from __future__ import annotations
 
+import functools
 import types
 from dataclasses import dataclass
 from typing import Callable
@@ -293,8 +297,10 @@ class Integrator:
         Preserves phase-space volume: energy error stays bounded, no secular drift.
     work_arrays : int
         K in the (K, N, 3) workspace.
+    function : function
+        The kernel's Python source ``step(accel, args, x, v, t, c, work, count)``.
     serial, parallel : numba dispatchers
-        The same kernel compiled with and without ``parallel=True``;
+        It compiled with and without ``parallel=True`` for any ``accel`` (once per process);
         :meth:`step` picks one by N (``PARALLEL_THRESHOLD``).
     """
 
@@ -302,6 +308,7 @@ class Integrator:
     order: int
     symplectic: bool
     work_arrays: int
+    function: Callable
     serial: Callable
     parallel: Callable
 
@@ -325,17 +332,19 @@ class Integrator:
         Continues from ``work``/``count``, so consecutive calls equal one long run.  Arguments
         are not validated (this is the inner loop behind :func:`integrate`).
         """
-        _run_compiled(self.kernel(x.shape[0]), accel, args, x, v, t0, c, n_steps, work, count)
+        step, run, _ = _kernels(self, x, args)
+        run(step, accel, args, x, v, t0, c, n_steps, work, count)
 
     def record(self, accel, args: tuple, x: np.ndarray, v: np.ndarray, t0: float, c: np.ndarray,
                every: int, work: np.ndarray, count: np.ndarray, xs: np.ndarray, vs: np.ndarray) -> None:
         """Like :meth:`run` for ``len(xs) * every`` steps, storing the state after each
         ``every`` steps into ``xs`` and ``vs`` (M, N, 3), preallocated by the caller."""
-        _record_compiled(self.kernel(x.shape[0]), accel, args, x, v, t0, c, every, work, count, xs, vs)
+        step, _, record = _kernels(self, x, args)
+        record(step, accel, args, x, v, t0, c, every, work, count, xs, vs)
 
 
 def _make(name: str, function, order: int, symplectic: bool, work_arrays: int) -> Integrator:
-    return Integrator(name, order, symplectic, work_arrays,
+    return Integrator(name, order, symplectic, work_arrays, function,
                       numba.njit(function), numba.njit(parallel=True)(function))
 
 
@@ -351,8 +360,36 @@ METHODS: dict[str, Integrator] = {
 #: Global order of accuracy of each method.
 ORDER: dict[str, int] = {name: method.order for name, method in METHODS.items()}
 
-_run_compiled = numba.njit(_run)
-_record_compiled = numba.njit(_record)
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled(name: str, parallel: bool, x_type, args_type) -> tuple[Callable, Callable, Callable]:
+    """``(step, run, record)`` of method ``name`` for a force law ``accel(x, v, t, out, *args)``
+    with x of Numba type ``x_type`` and args of tuple type ``args_type``; each is compiled (or
+    loaded from the disk cache) here, on first use, and takes ``accel`` as a FunctionType."""
+    nb = numba.types
+    accel = nb.FunctionType(nb.void(x_type, x_type, nb.float64, x_type, *args_type.types))
+    coefficients_type = nb.Array(x_type.dtype, 1, "C")
+    history = nb.Array(x_type.dtype, 3, "C")
+    count = nb.Array(nb.int64, 1, "C")
+    step_signature = nb.void(accel, args_type, x_type, x_type, nb.float64, coefficients_type, history, count)
+    function = METHODS[name].function
+    step = numba.njit(step_signature, cache=True, parallel=parallel)(
+        _renamed(function, f"{function.__name__}_{'parallel' if parallel else 'serial'}"))
+    step_type = nb.FunctionType(step_signature)
+    run = numba.njit(nb.void(step_type, accel, args_type, x_type, x_type, nb.float64, coefficients_type, nb.int64,
+                             history, count), cache=True)(_run)
+    record = numba.njit(nb.void(step_type, accel, args_type, x_type, x_type, nb.float64, coefficients_type,
+                                nb.int64, history, count, history, history), cache=True)(_record)
+    return step, run, record
+
+
+def _kernels(integrator: "Integrator", x: np.ndarray, args: tuple, parallel: bool | None = None):
+    """:func:`_compiled` for ``integrator``, the types of ``x`` and ``args``; ``parallel`` None
+    picks by N (``PARALLEL_THRESHOLD``)."""
+    if parallel is None:
+        parallel = x.shape[0] >= PARALLEL_THRESHOLD
+    return _compiled(integrator.name, bool(parallel), numba.typeof(x), numba.typeof(args))
 
 
 def get(method: str) -> Integrator:
@@ -412,9 +449,6 @@ def integrate(method: str, x0, v0, accel, dt: float, n_steps: int, t0: float = 0
     if not (parallel is None or isinstance(parallel, (bool, np.bool_))):
         raise ConfigError(f"parallel must be None, True or False (got {_validate.describe(parallel)})")
     work, count = integrator.workspace(x)
-    if parallel is None:
-        kernel = integrator.kernel(x.shape[0])
-    else:
-        kernel = integrator.parallel if parallel else integrator.serial
-    _run_compiled(kernel, accel, args, x, v, t0, coefficients(dt, x.dtype), n_steps, work, count)
+    step, run, _ = _kernels(integrator, x, args, parallel)
+    run(step, accel, args, x, v, t0, coefficients(dt, x.dtype), n_steps, work, count)
     return x, v

@@ -317,18 +317,23 @@ MAX_RUN_STEPS = 10_000
 def no_long_runs():
     """Stop physim.integrate from running an accepted absurd n_steps (10**20 would hang the tests):
     the compiled loop raises TooManySteps instead of starting more than MAX_RUN_STEPS steps."""
-    real = physim.integrators._run_compiled
+    real = physim.integrators._kernels
 
-    def guarded(kernel, accel, args, x, v, t0, c, n_steps, work, count):
-        if not 0 <= n_steps <= MAX_RUN_STEPS:
-            raise TooManySteps(f"integrate started a run of n_steps={n_steps!r}")
-        return real(kernel, accel, args, x, v, t0, c, n_steps, work, count)
+    def guarded_kernels(*arguments, **keywords):
+        step, run, record = real(*arguments, **keywords)
 
-    physim.integrators._run_compiled = guarded
+        def guarded(step, accel, args, x, v, t0, c, n_steps, work, count):
+            if not 0 <= n_steps <= MAX_RUN_STEPS:
+                raise TooManySteps(f"integrate started a run of n_steps={n_steps!r}")
+            return run(step, accel, args, x, v, t0, c, n_steps, work, count)
+
+        return step, guarded, record
+
+    physim.integrators._kernels = guarded_kernels
     try:
         yield
     finally:
-        physim.integrators._run_compiled = real
+        physim.integrators._kernels = real
 
 
 _SCENES: dict = {}

@@ -279,3 +279,29 @@ print(sum(i._symplectic_euler_uniform_parallel.stats.cache_hits.values()),
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=environment)
     assert out.stdout.split() == ["0", "1"]  # compiled, not loaded from the serial kernel's entry
     assert len(list(tmp_path.rglob("*_symplectic_euler_uniform*.nbi"))) == 2
+
+
+def test_integrate_loads_its_kernels_from_the_disk_cache_in_a_new_process(tmp_path):
+    """The force law reaches integrate's kernels as a FunctionType, so a second process loads
+    the step and run kernels from the cache instead of compiling them again."""
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "force.py").write_text(
+        "import numba\n\n@numba.njit(cache=True)\ndef spring(x, v, t, out):\n    out[:] = -x\n")
+    code = """
+import numpy as np, numba, physim
+from physim import integrators
+from force import spring
+x, v = physim.integrate("rk4", np.ones((1, 3)), np.zeros((1, 3)), spring, 0.01, 314)
+step, run, _ = integrators._kernels(integrators.METHODS["rk4"], x, ())
+print(sum(step.stats.cache_misses.values()) + sum(run.stats.cache_misses.values()),
+      sum(step.stats.cache_hits.values()) + sum(run.stats.cache_hits.values()), repr(float(x[0, 0])))
+"""
+    environment = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(tmp_path)}
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           env=environment).stdout.split() for _ in range(2)]
+    assert runs[0][:2] == ["2", "0"]  # the first process compiles step and run
+    assert runs[1][:2] == ["0", "2"]  # the second loads both
+    assert runs[0][2] == runs[1][2] and abs(float(runs[0][2]) + 1.0) < 1e-4  # x(pi) = -1, the same bits
