@@ -648,19 +648,21 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
     aero = air[0] > 0.0
     n = x.shape[0]
     n_triangles = triangles.shape[0]
-    phase = 0
+    # Plain int64 where a literal would do: Numba compiles a callee once per argument type, and a
+    # literal 0, the prange index (uint64) and an int64 are three types (three compilations).
+    phase, zero = np.int64(0), np.int64(0)
     for step in range(substeps):
         refresh = aero and step % WIND_REFRESH == 0
         if refresh:
             wx, wy, wz = gusty_wind(wind, clock[0] + step * h, air, gust_ratios, gust_weights, gust_phases)
             for turn in range(parts):
-                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n_triangles)
+                taken, low, high = _take(counters, phase, worker, turn, parts, zero, n_triangles)
                 if taken:
                     _triangle_forces_range(low, high, x, v, triangles, wx, wy, wz, air, triangle_forces)
                     workshare.finish(counters, phase, parts)
             phase = _next_phase(counters, phase, parts)
             for turn in range(parts):
-                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+                taken, low, high = _take(counters, phase, worker, turn, parts, zero, n)
                 if taken:
                     _gather_wind_range(low, high, triangle_forces, vertex_triangle_start, vertex_triangles,
                                        vertex_forces)
@@ -668,7 +670,7 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
             phase = _next_phase(counters, phase, parts)
         if step == 0 or refresh:  # else the previous substep's last phase predicted
             for turn in range(parts):
-                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+                taken, low, high = _take(counters, phase, worker, turn, parts, zero, n)
                 if taken:
                     _predict_range(low, high, x, v, previous, vertex_forces, inv_mass, gravity, h, decay,
                                    speed_limit, touched)
@@ -679,7 +681,7 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
         bands = group_starts.shape[0] // 2
         rows = chain_batch_starts[0]
         for turn in range(parts):
-            taken, low, high = _take(counters, phase, worker, turn, parts, 0, bands)
+            taken, low, high = _take(counters, phase, worker, turn, parts, zero, bands)
             if taken:
                 for band in range(low, high):
                     constraints._project_range(group_starts[band], group_starts[band + 1], x, pairs, rest_lengths,
@@ -707,13 +709,13 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
             phase = _next_phase(counters, phase, parts)
         if self_collision:
             for turn in range(parts):
-                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+                taken, low, high = _take(counters, phase, worker, turn, parts, zero, n)
                 if taken:
                     constraints._tether_range(low, high, x, anchors, anchor_lengths)
                     workshare.finish(counters, phase, parts)
             phase = _next_phase(counters, phase, parts)
             for turn in range(parts):
-                taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+                taken, low, high = _take(counters, phase, worker, turn, parts, zero, n)
                 if taken:
                     _separate_range(low, high, x, previous, inv_mass, neighbours, counts, thickness,
                                     self_friction, corrections)
@@ -723,7 +725,7 @@ def _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, par
         # the velocity, and the next substep's prediction if its forces are held
         predict_next = step + 1 < substeps and not (aero and (step + 1) % WIND_REFRESH == 0)
         for turn in range(parts):
-            taken, low, high = _take(counters, phase, worker, turn, parts, 0, n)
+            taken, low, high = _take(counters, phase, worker, turn, parts, zero, n)
             if taken:
                 if self_collision:
                     _apply_range(low, high, x, corrections, touched)
@@ -767,16 +769,16 @@ def xpbd_frame(x, v, wind, clock, h, substeps, decay, speed_limit, parts, counte
         counters[k] = 0
     if parts > 1:
         for worker in prange(parts):
-            _xpbd_worker(worker, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass,
-                         gravity, pairs, rest_lengths, shares, group_starts, band_rows, chain_particles,
+            _xpbd_worker(np.int64(worker), x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters,
+                         inv_mass, gravity, pairs, rest_lengths, shares, group_starts, band_rows, chain_particles,
                          chain_starts, chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch,
                          anchors, anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air,
                          gust_ratios, gust_weights, gust_phases, self_collision, neighbours, counts, thickness,
                          self_friction, margin, friction, ground, ground_height, spheres, capsules, boxes, previous,
                          triangle_forces, vertex_forces, corrections, touched)
     else:  # no parallel region: its threads need not wake
-        _xpbd_worker(0, x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass, gravity,
-                     pairs, rest_lengths, shares, group_starts, band_rows, chain_particles, chain_starts,
+        _xpbd_worker(np.int64(0), x, v, wind, clock, h, substeps, decay, speed_limit, parts, counters, inv_mass,
+                     gravity, pairs, rest_lengths, shares, group_starts, band_rows, chain_particles, chain_starts,
                      chain_rest_lengths, chain_compliance, chain_batch_starts, chain_scratch, anchors,
                      anchor_lengths, triangles, vertex_triangle_start, vertex_triangles, air, gust_ratios,
                      gust_weights, gust_phases, self_collision, neighbours, counts, thickness, self_friction,

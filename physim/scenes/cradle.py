@@ -261,7 +261,7 @@ def _advance_rk4(theta, omega, impacts, dt, substeps, trial_theta, trial_omega, 
             _rk4_flight(theta, omega, h, theta, omega, stages, force_args)
             continue
         remaining = h
-        forced = -1
+        forced = np.int64(-1)  # not a literal: one compilation of _resolve_contacts, not two
         for event in range(max_events + 1):
             if _resolve_contacts(theta, omega, forced, pivots, length, contact_distance, inverse_mass,
                                  restitution, touch_tolerance, resolve_speed, impact_speed):

@@ -963,8 +963,8 @@ def _count_contacts(x, previous, awake, bounds, neighbours, neighbour_counts, an
     for part in prange(bounds.shape[0] - 1):  # one balanced part per thread (_balance)
         for k in range(bounds[part], bounds[part + 1]):
             i = awake[k]
-            supports = 0
-            below = False  # a contact point straight below the centre
+            supports = np.int64(0)  # not a literal 0: one compilation of _update_anchors, not two
+            below = np.bool_(False)  # a contact point straight below the centre
             for o in range(N_OBSTACLES):
                 if _near_obstacle(o, x[i, 0], x[i, 1], x[i, 2], radius, box_min, box_max, capsules,
                                   emitter_center, emitter_radius):
