@@ -50,8 +50,8 @@ def _demo(arguments: argparse.Namespace) -> int:
     from .study import energy_drift, work_precision
 
     print(f"physim demo: {arguments.periods:g} periods of each problem with each integrator "
-          "(every run first compiles the integrator kernels for each force law, which Numba cannot "
-          "cache: about 20 s)\n")
+          "(the first run compiles the integrator kernels, about 15 s; later runs load them from "
+          "the cache)\n")
     for title, problem, dt in _demo_problems():
         t_end = arguments.periods * problem.period
         n_steps = round(t_end / dt)
