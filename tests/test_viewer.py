@@ -16,7 +16,7 @@ from physim.draw import Boxes, DrawList, Spheres  # noqa: E402
 from physim.scenes.base import Scene  # noqa: E402
 from viewer.app import Viewer  # noqa: E402
 from viewer.camera import OrbitCamera  # noqa: E402
-from viewer.headless import Offscreen, create_context, render_frames  # noqa: E402
+from viewer.headless import Offscreen, create_context  # noqa: E402
 from viewer.interpolation import interpolate, snapshot  # noqa: E402
 from viewer.renderer import SPHERE_COLOR  # noqa: E402
 
@@ -134,7 +134,7 @@ def _where_drawn(viewer, kind):
 
 
 def test_cradle_balls_sit_in_the_lower_middle_and_swing(ctx):
-    view = Viewer(ctx, log=lambda text: None)
+    view = Viewer(ctx, log=lambda text: None, frame_size=SIZE)
     view.load_scene("cradle")
     first, last = _frames(view, 61)
     assert first.std() > 0.05
@@ -365,16 +365,6 @@ def test_ctrl_drag_swings_a_cradle_ball_towards_the_cursor(ctx):
     # The pendulum state itself moved: the ball swung the way the cursor went.
     assert abs(view.scene.angles[2]) > 1e-3
     assert (view.scene.positions[2] - ball) @ right > 0.0
-
-
-def test_render_frames_writes_numbered_pngs_and_a_gif(viewer, tmp_path):
-    from PIL import Image
-
-    offscreen = Offscreen(viewer.ctx, (160, 90))
-    paths = render_frames(viewer, offscreen, 4, tmp_path / "frames", tmp_path / "clip.gif")
-    assert [p.name for p in paths[:4]] == [f"granular_{k:04d}.png" for k in range(4)]
-    with Image.open(paths[-1]) as gif:
-        assert gif.n_frames == 4 and gif.size == (160, 90)
 
 
 def _run(arguments, **env):

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from physim.errors import ConfigError
+
 SCENES = ("granular", "cradle", "cloth")
 NO_DISPLAY = ("viewer: no display found (DISPLAY and WAYLAND_DISPLAY are not set), so no window can open.\n"
               "Render offscreen instead, e.g.:\n"
@@ -27,8 +29,9 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     parser.add_argument("scene", nargs="?", default="granular", choices=SCENES)
     parser.add_argument("--headless", action="store_true", help="render offscreen through EGL (no display needed)")
     parser.add_argument("--frames", type=int, default=120, help="frames to render headless (default 120)")
-    parser.add_argument("--out", default="out", help="directory for headless PNG frames (default out/)")
-    parser.add_argument("--record", help="also write an animation: a .gif, or .mp4 with imageio-ffmpeg installed")
+    parser.add_argument("--out", help="headless: write the frames as PNG files into this directory")
+    parser.add_argument("--record", help="write an animation: a .gif, or .mp4 with imageio-ffmpeg installed "
+                                         "(headless: of the rendered frames; window: of what it shows)")
     parser.add_argument("--size", default="1280x720", help="frame size WIDTHxHEIGHT in pixels (default 1280x720)")
     parser.add_argument("--particles", type=int, help="granular: number of particles")
     parser.add_argument("--balls", type=int, help="cradle: number of balls")
@@ -51,24 +54,42 @@ def scene_options(arguments: argparse.Namespace) -> dict:
     return options
 
 
+def write_pngs(frames, out_dir: Path, name: str):
+    """Pass ``frames`` through, saving frame k as ``out_dir/<name>_kkkk.png`` on the way."""
+    from PIL import Image
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for number, frame in enumerate(frames):
+        Image.fromarray(frame).save(out_dir / f"{name}_{number:04d}.png")
+        yield frame
+
+
 def run_headless(scenes, arguments, size) -> None:
-    from .app import Viewer
-    from .headless import Offscreen, create_context, render_frames
+    """Render ``arguments.frames`` frames of each scene: PNGs into ``--out`` (only when given)
+    and an animation into ``--record`` (one GIF per scene into ``--out`` for several scenes)."""
+    from .app import COMPILE_NOTICE, default_factory
+    from .offline import _renderer, frames_of, save_animation
 
     started = time.perf_counter()
-    ctx = create_context()
-    print(f"viewer: headless EGL renderer: {ctx.info['GL_RENDERER']}", file=sys.stderr)
-    viewer = Viewer(ctx, scene_options(arguments))
-    offscreen = Offscreen(ctx, size)
+    print(f"viewer: headless EGL renderer: {_renderer().ctx.info['GL_RENDERER']}", file=sys.stderr)
+    options = scene_options(arguments)
     for name in scenes:
-        viewer.load_scene(name)
+        print(f"viewer: {name}: {COMPILE_NOTICE}", file=sys.stderr, flush=True)
+        scene = default_factory(name)(**options[name])
+        frames = frames_of(scene, arguments.frames, size, hud=not arguments.no_hud)
+        written = []
+        if arguments.out is not None:
+            frames = write_pngs(frames, Path(arguments.out), name)
+            written.append(f"{Path(arguments.out).resolve()}/{name}_NNNN.png")
         record = arguments.record
         if record and len(scenes) > 1:
             record = str(Path(arguments.out) / f"{name}.gif")
-        paths = render_frames(viewer, offscreen, arguments.frames, arguments.out, record, hud=not arguments.no_hud)
-        animation = f" and {paths[-1]}" if record else ""
-        print(f"viewer: {name}: {arguments.frames} frames written to {Path(arguments.out).resolve()}/"
-              f"{name}_NNNN.png{animation}")
+        if record:
+            written.append(str(save_animation(record, frames, fps=60.0, name="--record")))
+        else:
+            for _ in frames:
+                pass
+        print(f"viewer: {name}: {arguments.frames} frames written to {' and '.join(written)}")
     print(f"viewer: done in {time.perf_counter() - started:.1f} s", file=sys.stderr)
 
 
@@ -82,14 +103,27 @@ def main(argv=None) -> int:
     if arguments.frames < 1 or width < 16 or height < 16:
         print("viewer: --frames must be >= 1 and --size at least 16x16", file=sys.stderr)
         return 2
-    if arguments.demo and not display_available():
-        print("viewer: demo: no display, rendering every scene headless into out/", file=sys.stderr)
-        arguments.record = arguments.record or "demo.gif"
-        run_headless(SCENES, arguments, (width, height))
-        return 0
-    if arguments.headless:
-        run_headless((arguments.scene,), arguments, (width, height))
-        return 0
+    try:
+        if arguments.record is not None:
+            from .record import checked_path
+
+            checked_path(arguments.record, "--record")  # before minutes of rendering
+        if arguments.demo and not display_available():
+            print("viewer: demo: no display, rendering every scene headless into out/", file=sys.stderr)
+            arguments.out = arguments.out or "out"
+            arguments.record = arguments.record or "demo.gif"
+            run_headless(SCENES, arguments, (width, height))
+            return 0
+        if arguments.headless:
+            if arguments.out is None and arguments.record is None:
+                print("viewer: --headless writes nothing without --out DIR (PNG frames) or --record FILE "
+                      "(.gif or .mp4)", file=sys.stderr)
+                return 2
+            run_headless((arguments.scene,), arguments, (width, height))
+            return 0
+    except ConfigError as error:
+        print(f"viewer: {error}", file=sys.stderr)
+        return 2
     if not display_available():
         print(NO_DISPLAY.format(scene=arguments.scene), file=sys.stderr)
         return 2

@@ -28,7 +28,7 @@ from physim import FixedStepper
 from physim.errors import ConfigError, SimulationDiverged
 
 from .camera import OrbitCamera
-from .hud import TextPanel
+from .hud import MARGIN, TextPanel
 from .interpolation import interpolate, snapshot
 from .renderer import Renderer
 
@@ -143,10 +143,18 @@ class Viewer:
         Scene name -> constructor; default the physim scenes (tests pass small fakes).
     log : callable
         Where start-up messages go (default: print to stderr).
+    interactive : bool
+        A window's HUD (FPS, timings, the parameter and help lines); False for offline frames,
+        whose HUD holds only the drawn state (scene, time, step, what is drawn), so that the
+        same run gives the same pixels on any machine.
+    frame_size : (width, height), pixels
+        The size frames will have, for framing scenes before the first frame is drawn (after
+        it, the last frame's size).
     """
 
     def __init__(self, ctx: moderngl.Context, scene_options: dict | None = None,
-                 factories: dict | None = None, log: Callable[[str], None] | None = None) -> None:
+                 factories: dict | None = None, log: Callable[[str], None] | None = None,
+                 interactive: bool = True, frame_size: tuple[int, int] = (1280, 720)) -> None:
         self.ctx = ctx
         self.renderer = Renderer(ctx)
         self.hud, self.help_panel, self.message_panel = TextPanel(ctx), TextPanel(ctx), TextPanel(ctx)
@@ -157,6 +165,9 @@ class Viewer:
         self.stepper = FixedStepper(1.0 / 60.0)
         self.scene = None
         self.scene_name = ""
+        self.interactive = interactive
+        #: Whether framing leaves the HUD's corner free (off for frames drawn without a HUD).
+        self.reserve_hud = True
         self.paused = False
         self.show_help = False
         self.status = ""
@@ -165,8 +176,9 @@ class Viewer:
         self.physics_ms = 0.0
         self.render_ms = 0.0
         self.alpha = 0.0
-        self.aspect = 16 / 9  # of the last frame drawn (for F)
-        self._hud_refreshed = -1.0
+        self.frame_size = frame_size
+        self._figures = ""  # the HUD's timing line, refreshed 4 times a second
+        self._figures_refreshed = -1.0
         self.screenshot_requested = False
         #: Reads a drawn frame as an image; the window replaces it (see viewer.window).
         self.frame_reader: Callable[[moderngl.Framebuffer, tuple[int, int]], Image.Image] = read_image
@@ -182,10 +194,17 @@ class Viewer:
         self.frame_scene()
         self.log(f"viewer: {name} ready in {time.perf_counter() - started:.1f} s")
 
+    def show(self, scene, name: str) -> None:
+        """Show ``scene`` (any object with ``step(dt)``, ``draw()``, ``time`` and ``steps``) under
+        ``name`` and frame it."""
+        self._use_scene(name, scene)
+        self.frame_scene()
+
     def _use_scene(self, name: str, scene) -> None:
         self.scene, self.scene_name = scene, name
         self.current = snapshot(scene.draw())
         self.previous = self.current
+        self.clock = self.previous_clock = self._scene_clock()
         self.renderer.clear_batches()
         self.renderer.place_ground(self.current)
         self.stepper.reset()
@@ -208,7 +227,34 @@ class Viewer:
             if not np.all(flat):
                 slabs_left_out.append(dataclasses.replace(batch, min=batch.min[~flat], max=batch.max[~flat]))
         shown = dataclasses.replace(self.current, boxes=slabs_left_out)
-        self.camera.frame(*shown.bounds(), aspect=self.aspect)
+        low, high = shown.bounds()
+        width, height = self.frame_size
+        regions = self.free_regions() if self.reserve_hud else []
+        distances = []
+        for region in regions:
+            self.camera.frame(low, high, aspect=width / height, region=region)
+            distances.append(self.camera.distance)
+        # Of the frame's parts beside and below the HUD, the one that shows the scene largest.
+        best = regions[int(np.argmin(distances))] if regions else (-1.0, -1.0, 1.0, 1.0)
+        self.camera.frame(low, high, aspect=width / height, region=best)
+
+    def free_regions(self) -> list[tuple[float, float, float, float]]:
+        """The parts of the frame (NDC rectangles x0, y0, x1, y1) clear of the top-left HUD:
+        right of it and below it, each kept if it is at least a third of the frame.
+
+        The HUD's width is reserved with room for three more digits than its present text,
+        as its figures grow (steps, particle counts)."""
+        self.hud.set_text(self.hud_text())
+        width, height = self.frame_size
+        panel_width = self.hud.size[0] + 3 * self.hud.font.getlength("8")
+        clear_x = 2.0 * (2 * MARGIN + panel_width) / width - 1.0
+        clear_y = 1.0 - 2.0 * (2 * MARGIN + self.hud.size[1]) / height
+        regions = []
+        if clear_x < 1.0 / 3.0:
+            regions.append((clear_x, -1.0, 1.0, 1.0))
+        if clear_y > -1.0 / 3.0:
+            regions.append((-1.0, -1.0, 1.0, clear_y))
+        return regions
 
     def change_parameter(self, direction: int) -> None:
         """+1 / -1: change the scene's main parameter (see :data:`PARAMETERS`)."""
@@ -230,8 +276,27 @@ class Viewer:
         started = time.perf_counter()
         self.scene.step(dt)
         self.physics_ms = 1e3 * (time.perf_counter() - started)
-        self.previous = self.current
-        self.current = snapshot(self.scene.draw())
+        self.previous, self.previous_clock = self.current, self.clock
+        self.current, self.clock = snapshot(self.scene.draw()), self._scene_clock()
+
+    def _scene_clock(self) -> tuple[float, int]:
+        return float(self.scene.time), int(self.scene.steps)
+
+    def step(self, dt: float) -> None:
+        """One physics step of ``dt`` s, shown whole in the next frame (offline rendering:
+        a :class:`~physim.errors.SimulationDiverged` propagates)."""
+        self._step(dt)
+        self.alpha = 1.0
+
+    def drawn_clock(self) -> tuple[float, int]:
+        """Simulated time (s) and step of the state the next frame draws.
+
+        Between two physics steps the frame blends them by ``alpha``: the time is blended the
+        same way and the step is the nearer of the two."""
+        if self.paused or self.alpha >= 1.0:
+            return self.clock
+        (before, steps_before), (after, steps_after) = self.previous_clock, self.clock
+        return before + self.alpha * (after - before), steps_after if self.alpha >= 0.5 else steps_before
 
     def update(self, elapsed_seconds: float) -> None:
         """Advance physics by ``elapsed_seconds`` of wall-clock time (whole 1/60 s steps)."""
@@ -256,7 +321,6 @@ class Viewer:
     # --- input ------------------------------------------------------------------------------
     def key(self, name: str) -> None:
         """Handle a key by name: '1'..'3', 'r', 'space', 'p', 'n', '.', 'h', '+', '-', 's', 'f'."""
-        self._hud_refreshed = -1.0  # show the key's effect in the next frame
         if name in SCENE_KEYS:
             self.load_scene(SCENE_KEYS[name])
         elif name == "r":
@@ -337,14 +401,19 @@ class Viewer:
         return " | ".join(parts)
 
     def hud_text(self) -> str:
+        """The HUD's lines for the state the next frame draws (see :meth:`drawn_clock`)."""
+        seconds, steps = self.drawn_clock()
+        state = f"{self.scene_name}   t = {seconds:.2f} s   step {steps}" + ("   PAUSED" if self.paused else "")
+        if not self.interactive:
+            return "\n".join([state, self.counts()])
+        now = time.perf_counter()
+        # Timings change every frame: showing them 4 times a second keeps them readable.
+        if now - self._figures_refreshed > 0.25 or not self._figures:
+            self._figures = (f"FPS {1.0 / max(self.frame_seconds, 1e-6):.0f}   physics {self.physics_ms:.1f} "
+                             f"ms/step   render {self.render_ms:.1f} ms   draw calls {self.renderer.draw_calls}")
+            self._figures_refreshed = now
         parameter = PARAMETERS.get(self.scene_name)
-        lines = [
-            f"{self.scene_name}   t = {self.scene.time:.2f} s   step {self.scene.steps}"
-            + ("   PAUSED" if self.paused else ""),
-            f"FPS {1.0 / max(self.frame_seconds, 1e-6):.0f}   physics {self.physics_ms:.1f} ms/step   "
-            f"render {self.render_ms:.1f} ms   draw calls {self.renderer.draw_calls}",
-            self.counts(),
-        ]
+        lines = [state, self._figures, self.counts()]
         if parameter is not None:
             lines.append(f"{parameter.label} {parameter.describe(self.scene)}  (+/-)")
         lines.append(self.status or "H: help")
@@ -353,15 +422,12 @@ class Viewer:
     def render(self, framebuffer: moderngl.Framebuffer, size: tuple[int, int], hud: bool = True) -> None:
         """Draw the current frame (positions interpolated by alpha) into ``framebuffer``."""
         started = time.perf_counter()
-        self.aspect = size[0] / max(size[1], 1)
+        self.frame_size = (max(size[0], 1), max(size[1], 1))
         self.renderer.draw_calls = 0
         shown = self.current if self.paused else interpolate(self.previous, self.current, self.alpha)
         self.renderer.render(shown, self.camera, framebuffer, size)
         if hud:
-            # Rasterising text costs milliseconds: refresh the figures 4 times a second.
-            if started - self._hud_refreshed > 0.25 or self.hud.text is None:
-                self.hud.set_text(self.hud_text())
-                self._hud_refreshed = started
+            self.hud.set_text(self.hud_text())  # rasterised only when the text changed
             self.renderer.draw_overlay(self.hud.texture, self.hud.rectangle(size, "top-left"))
             if self.show_help:
                 self.help_panel.set_text(HELP)

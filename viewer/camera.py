@@ -92,23 +92,49 @@ class OrbitCamera:
         """Scale the distance by 0.9 per scroll click towards the target."""
         self.distance = min(max(self.distance * 0.9 ** clicks, 1e-3), 1e4)
 
-    def frame(self, low: np.ndarray, high: np.ndarray, aspect: float = 16 / 9) -> None:
-        """Aim at the centre of the box [low, high], just far enough back that all eight corners
-        are in view at the current yaw and pitch (``aspect`` = width / height)."""
+    def frame(self, low: np.ndarray, high: np.ndarray, aspect: float = 16 / 9,
+              region: tuple[float, float, float, float] = (-1.0, -1.0, 1.0, 1.0)) -> None:
+        """Keep the yaw and pitch; move the target and the distance so that all eight corners
+        of the box [low, high] (m) are in view, just far enough back, inside ``region``.
+
+        Parameters
+        ----------
+        low, high : (3,) arrays, m
+        aspect : float
+            Frame width / height.
+        region : (x0, y0, x1, y1)
+            The part of the frame the box must fit in, in normalised device coordinates
+            (-1 .. 1, y up): the whole frame by default, less where a text panel sits.  The box
+            fills 1/1.2 of it about its centre, leaving room for the scene to move.
+        """
         low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
-        self.target = 0.5 * (low + high)
-        self.distance = 1.0
+        centre = 0.5 * (low + high)
         view = self.view()
         right, up, backward = view[0, :3], view[1, :3], view[2, :3]
         tan_vertical = math.tan(math.radians(self.fov_deg) / 2.0)
-        tan_horizontal = tan_vertical * aspect
         corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1])
-                            for z in (low[2], high[2])]) - self.target
-        # A corner at offset c is in view from distance d when |c.right| <= (d - c.backward) tan_h
-        # and |c.up| <= (d - c.backward) tan_v (the camera sits at target + d * backward).
+                            for z in (low[2], high[2])]) - centre
         towards = corners @ backward
-        needed = towards + np.maximum(np.abs(corners @ right) / tan_horizontal, np.abs(corners @ up) / tan_vertical)
-        self.distance = max(1.2 * float(np.max(needed)), 1e-3)  # room for the scene to move
+        x0, y0, x1, y1 = (float(value) for value in region)
+        middle, half = np.array([x0 + x1, y0 + y1]) / 2.0, np.array([x1 - x0, y1 - y0]) / 2.4
+        # Seen from target = centre + shift * axis at distance d (eye = target + d * backward), a
+        # corner c lies at NDC (c.axis - shift) / ((d - c.backward) tan) along each screen axis,
+        # which must be within [lo, hi]: shift >= c.axis - hi tan (d - c.backward) and
+        # shift <= c.axis - lo tan (d - c.backward) for every corner.  Both bounds are linear in
+        # d and the gap between them grows with d, so the least d has a closed form.
+        distances, bounds = [], []
+        for axis, tan, centre_ndc, half_ndc in ((right, tan_vertical * aspect, middle[0], half[0]),
+                                                (up, tan_vertical, middle[1], half[1])):
+            along = corners @ axis
+            lo, hi = centre_ndc - half_ndc, centre_ndc + half_ndc
+            top, bottom = along + hi * tan * towards, along + lo * tan * towards
+            distances.append((np.max(top) - np.min(bottom)) / ((hi - lo) * tan))
+            bounds.append((np.max(top), np.min(bottom), lo * tan, hi * tan))
+        # The corners also stay in front of the camera (and of its near plane).
+        self.distance = max(float(max(distances)), float(np.max(towards)) * 1.02 + 1e-3, 1e-3)
+        shifts = [0.5 * ((top - hi_tan * self.distance) + (bottom - lo_tan * self.distance))
+                  for top, bottom, lo_tan, hi_tan in bounds]
+        self.target = centre + shifts[0] * right + shifts[1] * up
 
     def ray(self, x_pixels: float, y_pixels: float, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
         """World ray (origin (3,), unit direction (3,)) through a window pixel (origin bottom-left)."""

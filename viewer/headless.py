@@ -2,17 +2,15 @@
 
 ``python -m viewer cloth --headless --frames 120 --out out/`` renders frame k after k physics
 steps of 1/60 s (frame 0 is the initial state), so runs are reproducible whatever the machine's
-speed, and writes ``out/<scene>_0000.png`` onwards (and an animation with ``--record``).
+speed; :mod:`viewer.offline` is the Python side of the same.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import moderngl
+import numpy as np
 
-from .app import Viewer, read_image
-from .record import Recorder
+from .app import read_image
 
 
 def create_context() -> moderngl.Context:
@@ -29,33 +27,16 @@ class Offscreen:
                                            depth_attachment=ctx.depth_renderbuffer(size))
 
     def image(self):
+        """The frame as a Pillow RGB image."""
         return read_image(self.framebuffer, self.size)
 
+    def pixels(self) -> np.ndarray:
+        """The frame as a (height, width, 3) uint8 RGB array, top row first."""
+        width, height = self.size
+        data = self.framebuffer.read(viewport=(0, 0, width, height), components=3)
+        return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 3)[::-1].copy()
 
-def render_frames(viewer: Viewer, offscreen: Offscreen, frames: int, out_dir: str | Path | None,
-                  record: str | Path | None = None, hud: bool = True) -> list[Path]:
-    """Render ``frames`` frames of the viewer's scene, one physics step apart.
-
-    Returns the PNG paths written into ``out_dir`` (none when ``out_dir`` is None).
-    """
-    paths = []
-    recorder = Recorder(record, offscreen.size) if record else None
-    if out_dir is not None:
-        Path(out_dir).mkdir(parents=True, exist_ok=True)
-    for frame in range(frames):
-        if frame:
-            viewer.update(viewer.stepper.dt)
-            viewer.alpha = 1.0  # one whole step per frame: show the state just computed
-        viewer.render(offscreen.framebuffer, offscreen.size, hud=hud)
-        if out_dir is None and recorder is None:
-            continue
-        image = offscreen.image()
-        if out_dir is not None:
-            path = Path(out_dir) / f"{viewer.scene_name}_{frame:04d}.png"
-            image.save(path)
-            paths.append(path)
-        if recorder is not None:
-            recorder.add(image)
-    if recorder is not None:
-        paths.append(recorder.close())
-    return paths
+    def release(self) -> None:
+        for attachment in (*self.framebuffer.color_attachments, self.framebuffer.depth_attachment):
+            attachment.release()
+        self.framebuffer.release()

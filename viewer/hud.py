@@ -14,6 +14,7 @@ FONT_SIZE = 15
 LINE_SPACING = 4
 PADDING = 8
 COLUMN_GAP = 18
+MARGIN = 10  # pixels between a corner panel and the frame's edges
 
 
 class TextPanel:
@@ -53,16 +54,24 @@ class TextPanel:
         self.texture.write(canvas.tobytes())
         self.size = size
 
-    def rectangle(self, frame_size: tuple[int, int], corner: str) -> tuple[float, float, float, float]:
-        """NDC rectangle (x0, y0, x1, y1) putting the whole texture at ``corner``
-        ('top-left', 'top-right' or 'center') of a frame of ``frame_size`` pixels."""
+    def box(self, frame_size: tuple[int, int], corner: str) -> tuple[int, int, int, int]:
+        """The panel's pixels (left, top, right, bottom), counted from the frame's top-left,
+        at ``corner`` ('top-left', 'top-right' or 'center') of a frame of ``frame_size`` pixels."""
         width, height = frame_size
-        texture_width, texture_height = self.texture.size
         if corner == "top-left":
-            x0, y1 = 10, height - 10
+            left, top = MARGIN, MARGIN
         elif corner == "top-right":
-            x0, y1 = width - 10 - self.size[0], height - 10
+            left, top = width - MARGIN - self.size[0], MARGIN
         else:
-            x0, y1 = (width - self.size[0]) // 2, (height + self.size[1]) // 2
+            left, top = (width - self.size[0]) // 2, (height - self.size[1]) // 2
+        return left, top, left + self.size[0], top + self.size[1]
+
+    def rectangle(self, frame_size: tuple[int, int], corner: str) -> tuple[float, float, float, float]:
+        """NDC rectangle (x0, y0, x1, y1) putting the whole texture (the panel at its top-left,
+        transparent beyond) at ``corner`` of a frame of ``frame_size`` pixels (see :meth:`box`)."""
+        width, height = frame_size
+        left, top, _, _ = self.box(frame_size, corner)
+        texture_width, texture_height = self.texture.size
+        x0, y1 = left, height - top
         x1, y0 = x0 + texture_width, y1 - texture_height
         return (2 * x0 / width - 1, 2 * y0 / height - 1, 2 * x1 / width - 1, 2 * y1 / height - 1)

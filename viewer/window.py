@@ -46,7 +46,7 @@ def run_window(scene_name: str, size: tuple[int, int], scene_options: dict, reco
                               double_buffer=True, depth_size=24)
     window = pyglet.window.Window(*size, caption="physim viewer", resizable=True, vsync=True, config=config)
     ctx = moderngl.create_context()
-    viewer = Viewer(ctx, scene_options)
+    viewer = Viewer(ctx, scene_options, frame_size=window.get_framebuffer_size())
     viewer.frame_reader = read_window
     recorder = Recorder(record, window.get_framebuffer_size()) if record else None
     clock = {"last": time.perf_counter(), "loaded": False}
