@@ -30,7 +30,7 @@ def parse_arguments(argv=None) -> argparse.Namespace:
     parser.add_argument("--headless", action="store_true", help="render offscreen through EGL (no display needed)")
     parser.add_argument("--frames", type=int, default=120, help="frames to render headless (default 120)")
     parser.add_argument("--out", help="headless: write the frames as PNG files into this directory")
-    parser.add_argument("--record", help="write an animation: a .gif, or .mp4 with imageio-ffmpeg installed "
+    parser.add_argument("--record", help="write an animation: .gif, animated .png, or .mp4 with imageio-ffmpeg "
                                          "(headless: of the rendered frames; window: of what it shows)")
     parser.add_argument("--size", default="1280x720", help="frame size WIDTHxHEIGHT in pixels (default 1280x720)")
     parser.add_argument("--particles", type=int, help="granular: number of particles")
@@ -117,7 +117,7 @@ def main(argv=None) -> int:
         if arguments.headless:
             if arguments.out is None and arguments.record is None:
                 print("viewer: --headless writes nothing without --out DIR (PNG frames) or --record FILE "
-                      "(.gif or .mp4)", file=sys.stderr)
+                      "(.gif, .png or .mp4)", file=sys.stderr)
                 return 2
             run_headless((arguments.scene,), arguments, (width, height))
             return 0

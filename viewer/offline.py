@@ -4,7 +4,7 @@
 
     import physim, viewer
     frames = viewer.render(physim.scenes.NewtonsCradle(), frames=60, size=(640, 360))
-    viewer.save_animation("cradle.gif", physim.scenes.Cloth(), frames=120)
+    viewer.save_animation("cloth.gif", physim.scenes.Cloth(), frames=120)
     viewer.animate(physim.scenes.Cloth(), frames=60)     # shows itself in Jupyter
 
 Frame k is the scene after k steps of ``dt`` (frame 0 is the state it was given); the scene is
@@ -212,19 +212,22 @@ def _frame_source(scene_or_frames, frames, size, camera, hud, dt) -> Iterable[np
 
 def save_animation(path, scene_or_frames, frames: int = 120, size=DEFAULT_SIZE, fps: float = 60.0,
                    camera=None, hud: bool = False, dt: float = 1.0 / 60.0, name: str = "path") -> Path:
-    """Write an animation file: GIF (Pillow) or MP4 (imageio-ffmpeg, an optional extra).
+    """Write an animation file: GIF or animated PNG (Pillow), or MP4 (imageio-ffmpeg, an
+    optional extra).
 
     Parameters
     ----------
     path : str or Path
-        Ends in ``.gif`` or ``.mp4``; its folder is created.  A GIF loops, its delays add up to
-        within half a centisecond of n / fps after any n frames (whole centiseconds: 2, 2, 1, ...
-        at 60 fps), and it uses one optimised palette with unchanged pixels left transparent.
+        Ends in ``.gif``, ``.png`` or ``.mp4``; its folder is created.  GIF and PNG loop and use
+        one palette chosen for the clip, with unchanged pixels left transparent (see
+        :mod:`viewer.record`).  Their delays add up to within half a tick of n / fps after any n
+        frames; a GIF's tick is a centisecond (2, 2, 1, ... at 60 fps, and browsers slow delays
+        under 2 cs down), a PNG's a millisecond (17, 16, 17, ...).
     scene_or_frames : physim scene, Animation or iterable of (H, W, 3) uint8 arrays
         A scene is rendered as :func:`render` does (``frames``, ``size``, ``camera``, ``hud``,
         ``dt`` apply to it only, and it is stepped in place); frames are written as given.
     fps : float
-        Frames per second of the file: 0 < fps <= 100 for GIF, <= 1000 for MP4.
+        Frames per second of the file: 0 < fps <= 100 for GIF and PNG, <= 1000 for MP4.
     name : str
         The parameter named in error messages (the command line passes ``--record``).
 
@@ -262,7 +265,8 @@ class Animation:
     """Rendered frames that show themselves in Jupyter (no IPython needed to make one).
 
     A notebook cell ending in an Animation shows it inline: one frame as a PNG
-    (``_repr_png_``), several as a looping GIF in an ``<img>`` (``_repr_html_``).
+    (``_repr_png_``), several as a looping animated PNG in an ``<img>`` (``_repr_html_``),
+    whose millisecond delays browsers play at the right speed (they slow a 60 fps GIF down).
 
     Parameters
     ----------
@@ -291,20 +295,21 @@ class Animation:
         return len(self.frames) / self.fps
 
     def save(self, path) -> Path:
-        """Write the frames to ``path`` (.gif or .mp4) at the animation's fps."""
+        """Write the frames to ``path`` (.gif, .png or .mp4) at the animation's fps."""
         return save_animation(path, self.frames, fps=self.fps)
 
-    def gif(self) -> bytes:
-        """The animation as GIF file bytes."""
+    def encode(self, file_format: str = ".png") -> bytes:
+        """The animation as the bytes of a ".gif" or an (animated) ".png" file."""
         buffer = io.BytesIO()
-        recorder = Recorder(buffer, (self.frames[0].shape[1], self.frames[0].shape[0]), self.fps)
+        recorder = Recorder(buffer, (self.frames[0].shape[1], self.frames[0].shape[0]), self.fps,
+                            name="file_format", file_format=file_format)
         for frame in self.frames:
             recorder.add(frame)
         recorder.close()
         return buffer.getvalue()
 
     def png(self, index: int = 0) -> bytes:
-        """Frame ``index`` as PNG file bytes."""
+        """Frame ``index`` as the bytes of a PNG file."""
         buffer = io.BytesIO()
         Image.fromarray(self.frames[index]).save(buffer, format="PNG")
         return buffer.getvalue()
@@ -314,9 +319,9 @@ class Animation:
 
     def _repr_html_(self) -> str:
         height, width = self.frames[0].shape[:2]
-        kind, data = ("png", self.png()) if len(self.frames) == 1 else ("gif", self.gif())
+        data = self.png() if len(self.frames) == 1 else self.encode(".png")
         encoded = base64.b64encode(data).decode("ascii")
-        return f'<img src="data:image/{kind};base64,{encoded}" width="{width}" height="{height}"/>'
+        return f'<img src="data:image/png;base64,{encoded}" width="{width}" height="{height}"/>'
 
 
 def animate(scene, frames: int = 120, size=(640, 360), camera=None, hud: bool = False,
