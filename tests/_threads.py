@@ -8,8 +8,9 @@ import subprocess
 import sys
 
 
-def output_with_threads(script: str, threads: int) -> str:
-    """Standard output of ``python -c script`` run with ``NUMBA_NUM_THREADS=threads``."""
-    environment = {**os.environ, "NUMBA_NUM_THREADS": str(threads)}
+def output_with_threads(script: str, threads: int, **variables: str) -> str:
+    """Standard output of ``python -c script`` run with ``NUMBA_NUM_THREADS=threads`` (and the
+    further environment ``variables``)."""
+    environment = {**os.environ, "NUMBA_NUM_THREADS": str(threads), **variables}
     return subprocess.run([sys.executable, "-c", script], env=environment, capture_output=True, text=True,
                           check=True).stdout

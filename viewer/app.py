@@ -279,8 +279,10 @@ class Viewer:
         self.previous, self.previous_clock = self.current, self.clock
         self.current, self.clock = snapshot(self.scene.draw()), self._scene_clock()
 
-    def _scene_clock(self) -> tuple[float, int]:
-        return float(self.scene.time), int(self.scene.steps)
+    def _scene_clock(self) -> tuple[float, int] | None:
+        """The scene's (time s, steps), or None for an object that does not count them."""
+        seconds, steps = getattr(self.scene, "time", None), getattr(self.scene, "steps", None)
+        return None if seconds is None or steps is None else (float(seconds), int(steps))
 
     def step(self, dt: float) -> None:
         """One physics step of ``dt`` s, shown whole in the next frame (offline rendering:
@@ -288,12 +290,13 @@ class Viewer:
         self._step(dt)
         self.alpha = 1.0
 
-    def drawn_clock(self) -> tuple[float, int]:
-        """Simulated time (s) and step of the state the next frame draws.
+    def drawn_clock(self) -> tuple[float, int] | None:
+        """Simulated time (s) and step of the state the next frame draws (None if the scene
+        does not count them).
 
         Between two physics steps the frame blends them by ``alpha``: the time is blended the
         same way and the step is the nearer of the two."""
-        if self.paused or self.alpha >= 1.0:
+        if self.paused or self.alpha >= 1.0 or self.clock is None or self.previous_clock is None:
             return self.clock
         (before, steps_before), (after, steps_after) = self.previous_clock, self.clock
         return before + self.alpha * (after - before), steps_after if self.alpha >= 0.5 else steps_before
@@ -402,8 +405,9 @@ class Viewer:
 
     def hud_text(self) -> str:
         """The HUD's lines for the state the next frame draws (see :meth:`drawn_clock`)."""
-        seconds, steps = self.drawn_clock()
-        state = f"{self.scene_name}   t = {seconds:.2f} s   step {steps}" + ("   PAUSED" if self.paused else "")
+        clock = self.drawn_clock()
+        state = self.scene_name + ("" if clock is None else f"   t = {clock[0]:.2f} s   step {clock[1]}")
+        state += "   PAUSED" if self.paused else ""
         if not self.interactive:
             return "\n".join([state, self.counts()])
         now = time.perf_counter()
