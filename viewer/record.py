@@ -17,7 +17,8 @@ GIF and PNG frames
     the box that changed: the compressor stores the transparent runs in a few bytes.  (The
     tolerance is what makes a flag whose shading shifts slightly everywhere, every frame, fit in
     3 MB for two seconds at 1280x720; a shown colour is never more than ``TOLERANCE`` from the
-    palette's nearest one.)  Frames are kept zlib-compressed until the clip ends, because the
+    palette's nearest one, and faint traces of that size can stay where a soft shadow moved
+    over the ground.)  Frames are kept zlib-compressed until the clip ends, because the
     palette needs them all: a few hundred kB each at 1280x720.
 MP4 (``.mp4``)
     Frames stream to ffmpeg (H.264) as they arrive.
