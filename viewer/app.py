@@ -195,8 +195,8 @@ class Viewer:
         self.log(f"viewer: {name} ready in {time.perf_counter() - started:.1f} s")
 
     def show(self, scene, name: str) -> None:
-        """Show ``scene`` (any object with ``step(dt)``, ``draw()``, ``time`` and ``steps``) under
-        ``name`` and frame it."""
+        """Show ``scene`` (any object with ``step(dt)`` and ``draw()``; its ``time`` and ``steps``,
+        if it has them, go in the HUD) under ``name`` and frame it."""
         self._use_scene(name, scene)
         self.frame_scene()
 

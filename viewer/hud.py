@@ -2,7 +2,9 @@
 
 Text is rasterised on the CPU only when it changes and uploaded into a texture that is re-created
 only when it must grow, so the HUD costs one draw call and works the same in a window and in an
-offscreen EGL context (pyglet's own text renderer would need pyglet's GL context).
+offscreen EGL context (pyglet's own text renderer would need pyglet's GL context).  The HUD's
+first line (time and step) changes every frame and the others seldom, so each line's glyphs are
+kept and only new lines are rasterised: glyph rendering is most of a panel's cost.
 """
 
 from __future__ import annotations
@@ -15,6 +17,9 @@ LINE_SPACING = 4
 PADDING = 8
 COLUMN_GAP = 18
 MARGIN = 10  # pixels between a corner panel and the frame's edges
+TEXT_COLOR = (240, 240, 240, 255)
+PANEL_COLOR = (20, 22, 28, 170)
+CACHED_CELLS = 64  # rasterised cells kept per panel
 
 
 class TextPanel:
@@ -26,6 +31,18 @@ class TextPanel:
         self.text = None
         self.texture: moderngl.Texture | None = None
         self.size = (0, 0)
+        self._cells: dict[str, tuple[float, Image.Image]] = {}
+
+    def _cell(self, text: str) -> tuple[float, Image.Image]:
+        """(width in pixels, glyphs on a transparent image) of one cell of text."""
+        if text not in self._cells:
+            if len(self._cells) >= CACHED_CELLS:
+                self._cells.clear()
+            width = self.font.getlength(text)
+            image = Image.new("RGBA", (int(width) + 2, FONT_SIZE + LINE_SPACING), (0, 0, 0, 0))
+            ImageDraw.Draw(image).text((0, 0), text, font=self.font, fill=TEXT_COLOR)
+            self._cells[text] = (width, image)
+        return self._cells[text]
 
     def set_text(self, text: str) -> None:
         """Rasterise ``text`` unless it is already shown.  Tabs separate aligned columns."""
@@ -34,16 +51,15 @@ class TextPanel:
         self.text = text
         rows = [line.split("\t") for line in text.split("\n")]
         columns = max(len(row) for row in rows)
-        widths = [max((self.font.getlength(row[k]) for row in rows if len(row) > k), default=0.0)
+        widths = [max((self._cell(row[k])[0] for row in rows if len(row) > k), default=0.0)
                   for k in range(columns)]
         starts = [PADDING + sum(widths[:k]) + COLUMN_GAP * k for k in range(columns)]
         line_height = FONT_SIZE + LINE_SPACING
         size = (int(starts[-1] + widths[-1]) + PADDING, len(rows) * line_height + 2 * PADDING - LINE_SPACING)
-        image = Image.new("RGBA", size, (20, 22, 28, 170))
-        draw = ImageDraw.Draw(image)
+        image = Image.new("RGBA", size, PANEL_COLOR)
         for number, row in enumerate(rows):
             for k, cell in enumerate(row):
-                draw.text((starts[k], PADDING + number * line_height), cell, font=self.font, fill=(240, 240, 240, 255))
+                image.alpha_composite(self._cell(cell)[1], (int(starts[k]), PADDING + number * line_height))
         if self.texture is None or self.texture.size[0] < size[0] or self.texture.size[1] < size[1]:
             if self.texture is not None:
                 self.texture.release()
