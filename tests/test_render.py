@@ -265,6 +265,20 @@ def test_mp4_without_imageio_ffmpeg_is_a_config_error_saying_what_to_install(mon
     assert scene.steps == 0 and not list(tmp_path.iterdir())  # refused before anything is done
 
 
+def test_mp4_with_imageio_ffmpeg_holds_every_frame_at_60_fps(tmp_path):
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    frames = viewer.render(physim.scenes.NewtonsCradle(), frames=30, size=SMALL)
+    path = viewer.save_animation(tmp_path / "clip.mp4", frames)
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    assert meta["fps"] == 60.0 and meta["size"] == SMALL
+    decoded = [np.frombuffer(data, np.uint8).reshape(180, 320, 3).astype(np.int16) for data in reader]
+    assert len(decoded) == 30
+    assert max(np.abs(shown - rendered).mean() for shown, rendered in zip(decoded, frames)) < 4.0  # lossy H.264
+    with pytest.raises(ConfigError, match="even width and height"):
+        viewer.save_animation(tmp_path / "odd.mp4", [frame[:179] for frame in frames])
+
+
 def _run_viewer(arguments, cwd, code=None):
     environment = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     command = [sys.executable, "-c", code, *arguments] if code else [sys.executable, "-m", "viewer", *arguments]

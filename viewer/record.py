@@ -99,6 +99,10 @@ class Recorder:
         if self.format == ".mp4":
             import imageio_ffmpeg
 
+            if self.size[0] % 2 or self.size[1] % 2:
+                raise ConfigError(f"{name}: .mp4 (H.264) needs an even width and height "
+                                  f"(got {self.size[0]}x{self.size[1]})")
+
             self.target.parent.mkdir(parents=True, exist_ok=True)
             self.writer = imageio_ffmpeg.write_frames(str(self.target), self.size, fps=self.fps, macro_block_size=1)
             self.writer.send(None)
