@@ -63,6 +63,9 @@ def test_render_gives_rgb_frames_of_the_size_asked_and_steps_the_scene_in_place(
     assert len(frames) == 4
     assert all(frame.shape == (180, 320, 3) and frame.dtype == np.uint8 for frame in frames)
     assert scene.steps == 3 and scene.time == pytest.approx(3 * DT)
+    context = offline._renderer().ctx
+    viewer.render(scene, size=(160, 90))
+    assert offline._renderer().ctx is context  # one EGL context for every call
 
 
 class Boxed:
@@ -137,6 +140,14 @@ def test_a_bad_camera_is_a_config_error_naming_it(camera, named):
 def test_bad_render_arguments_are_config_errors_naming_them(arguments, named):
     with pytest.raises(ConfigError, match=named):
         viewer.render(physim.scenes.NewtonsCradle(), **{"size": SMALL, **arguments})
+
+
+def test_a_bad_fps_is_refused_before_rendering():
+    scene = physim.scenes.NewtonsCradle()
+    for fps in (0.0, 120.0, float("inf")):  # a GIF cannot hold delays under a centisecond
+        with pytest.raises(ConfigError, match="fps"):
+            viewer.save_animation("clip.gif", scene, frames=2, size=SMALL, fps=fps)
+    assert scene.steps == 0
 
 
 def test_what_is_not_a_scene_is_a_config_error():

@@ -28,7 +28,7 @@ from physim import _validate
 from physim.errors import ConfigError
 
 from .camera import OrbitCamera
-from .record import Recorder, checked_path
+from .record import Recorder, checked_fps, checked_path
 
 DEFAULT_SIZE = (1280, 720)
 MAX_SIDE = 8192  # pixels: within every OpenGL 3.3 implementation's renderbuffer limit
@@ -226,6 +226,8 @@ def save_animation(path, scene_or_frames, frames: int = 120, size=DEFAULT_SIZE, 
     scene_or_frames : physim scene, Animation or iterable of (H, W, 3) uint8 arrays
         A scene is rendered as :func:`render` does (``frames``, ``size``, ``camera``, ``hud``,
         ``dt`` apply to it only, and it is stepped in place); frames are written as given.
+    frames, size, camera, hud, dt
+        As in :func:`render`, for a scene.
     fps : float
         Frames per second of the file: 0 < fps <= 100 for GIF and PNG, <= 1000 for MP4.
     name : str
@@ -239,10 +241,12 @@ def save_animation(path, scene_or_frames, frames: int = 120, size=DEFAULT_SIZE, 
     Raises
     ------
     ConfigError
-        A bad suffix or parameter, or ``.mp4`` without imageio-ffmpeg installed (the message
-        says what to install); checked before any frame is rendered.
+        A bad suffix, fps or parameter, or ``.mp4`` without imageio-ffmpeg installed (the
+        message says what to install); checked before any frame is rendered (an odd size for
+        ``.mp4``, once the first frame gives the size).
     """
     path = checked_path(path, name)
+    checked_fps(fps, path.suffix.lower())
     source = _frame_source(scene_or_frames, frames, size, camera, hud, dt)
     recorder = None
     for frame in source:

@@ -67,6 +67,12 @@ def checked_path(path: object, name: str = "path") -> Path:
     return path
 
 
+def checked_fps(fps: object, file_format: str) -> float:
+    """``fps`` as a float in (0, 100] for ".gif" and ".png" (a GIF delay is at least one
+    centisecond), in (0, 1000] for ".mp4"; otherwise ConfigError naming ``fps``."""
+    return _validate.positive("fps", fps, high=1000.0 if file_format == ".mp4" else 100.0)
+
+
 class Recorder:
     """Collect RGB frames of one size and write them to ``path`` at ``fps``.
 
@@ -93,7 +99,7 @@ class Recorder:
         else:
             self.target = checked_path(path, name)
             self.format = self.target.suffix.lower()
-        self.fps = _validate.positive("fps", fps, high=1000.0 if self.format == ".mp4" else 100.0)
+        self.fps = checked_fps(fps, self.format)
         self.frames: list[bytes] = []
         self.writer = None
         if self.format == ".mp4":
