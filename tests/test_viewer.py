@@ -295,6 +295,29 @@ def test_camera_frame_keeps_every_corner_in_view():
     np.testing.assert_allclose(origin + camera.distance * direction, camera.target, atol=1e-9)
 
 
+def test_camera_frame_fits_the_box_into_a_region_just_far_enough_back():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        camera = OrbitCamera(yaw_deg=rng.uniform(-180, 180), pitch_deg=rng.uniform(-60, 60),
+                             fov_deg=rng.uniform(20, 90))
+        low = rng.uniform(-3, 3, 3)
+        high = low + rng.uniform(0.1, 5, 3)
+        x0, y0 = rng.uniform(-1, 0.3, 2)
+        x1, y1 = rng.uniform(x0 + 0.3, 1), rng.uniform(y0 + 0.3, 1)
+        aspect = rng.uniform(0.5, 2.5)
+        camera.frame(low, high, aspect, region=(x0, y0, x1, y1))
+        corners = np.array([[x, y, z, 1.0] for x in (low[0], high[0]) for y in (low[1], high[1])
+                            for z in (low[2], high[2])])
+        clip = corners @ (camera.projection(aspect) @ camera.view()).T
+        ndc = clip[:, :2] / clip[:, 3:]
+        assert np.all(clip[:, 3] > 0)
+        # Every corner lies in the region shrunk 1.2 times about its centre, and one touches its
+        # edge: nearer, a corner would leave it.
+        middle, half = np.array([x0 + x1, y0 + y1]) / 2, np.array([x1 - x0, y1 - y0]) / 2.4
+        reach = np.max(np.abs(ndc - middle) / half)
+        assert reach == pytest.approx(1.0, abs=1e-9)
+
+
 def test_keys_switch_reset_pause_and_single_step(viewer):
     viewer.update(10 / 60)
     assert viewer.scene.steps == 8  # FixedStepper's cap of 8 steps per frame
