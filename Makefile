@@ -28,7 +28,7 @@ system-deps:
 demo: $(VENV)/.installed-test,viewer,bench system-deps
 	$(PY) -m viewer --demo
 
-test: $(VENV)/.installed-test,viewer,bench system-deps
+test: $(VENV)/.installed-test,viewer,bench,video system-deps
 	@$(PY) -m pytest -q; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests"; exit 1; fi; exit $$rc
 
