@@ -15,7 +15,7 @@ Modules: ``offline`` (the functions above), ``camera`` (orbit camera, rays), ``r
 (DrawList -> one draw call per batch), ``interpolation`` (display states between physics steps),
 ``hud`` (text overlays), ``app`` (the window-independent Viewer: scenes, clock, keys, picking),
 ``window`` (pyglet front end), ``headless`` (EGL framebuffers), ``record`` (GIF/MP4),
-``__main__`` (command line).
+``progress`` (the headless progress line), ``__main__`` (command line).
 """
 
 from .offline import Animation, Camera, animate, render, save_animation

@@ -69,6 +69,7 @@ def run_headless(scenes, arguments, size) -> None:
     and an animation into ``--record`` (one GIF per scene into ``--out`` for several scenes)."""
     from .app import COMPILE_NOTICE, default_factory
     from .offline import _renderer, frames_of, save_animation
+    from .progress import Progress
 
     started = time.perf_counter()
     print(f"viewer: headless EGL renderer: {_renderer().ctx.info['GL_RENDERER']}", file=sys.stderr)
@@ -76,19 +77,20 @@ def run_headless(scenes, arguments, size) -> None:
     for name in scenes:
         print(f"viewer: {name}: {COMPILE_NOTICE}", file=sys.stderr, flush=True)
         scene = default_factory(name)(**options[name])
-        frames = frames_of(scene, arguments.frames, size, hud=not arguments.no_hud)
-        written = []
-        if arguments.out is not None:
-            frames = write_pngs(frames, Path(arguments.out), name)
-            written.append(f"{Path(arguments.out).resolve()}/{name}_NNNN.png")
-        record = arguments.record
-        if record and len(scenes) > 1:
-            record = str(Path(arguments.out) / f"{name}.gif")
-        if record:
-            written.append(str(save_animation(record, frames, fps=60.0, name="--record")))
-        else:
-            for _ in frames:
-                pass
+        with Progress(f"viewer: {name}", arguments.frames) as progress:
+            frames = progress.count(frames_of(scene, arguments.frames, size, hud=not arguments.no_hud))
+            written = []
+            if arguments.out is not None:
+                frames = write_pngs(frames, Path(arguments.out), name)
+                written.append(f"{Path(arguments.out).resolve()}/{name}_NNNN.png")
+            record = arguments.record
+            if record and len(scenes) > 1:
+                record = str(Path(arguments.out) / f"{name}.gif")
+            if record:
+                written.append(str(save_animation(record, frames, fps=60.0, name="--record")))
+            else:
+                for _ in frames:
+                    pass
         print(f"viewer: {name}: {arguments.frames} frames written to {' and '.join(written)}")
     print(f"viewer: done in {time.perf_counter() - started:.1f} s", file=sys.stderr)
 
