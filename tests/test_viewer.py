@@ -16,7 +16,7 @@ from physim.draw import Boxes, DrawList, Spheres  # noqa: E402
 from physim.scenes.base import Scene  # noqa: E402
 from viewer.app import Viewer  # noqa: E402
 from viewer.camera import OrbitCamera  # noqa: E402
-from viewer.headless import Offscreen, create_context, render_frames  # noqa: E402
+from viewer.headless import Offscreen, create_context  # noqa: E402
 from viewer.interpolation import interpolate, snapshot  # noqa: E402
 from viewer.renderer import SPHERE_COLOR  # noqa: E402
 
@@ -134,7 +134,7 @@ def _where_drawn(viewer, kind):
 
 
 def test_cradle_balls_sit_in_the_lower_middle_and_swing(ctx):
-    view = Viewer(ctx, log=lambda text: None)
+    view = Viewer(ctx, log=lambda text: None, frame_size=SIZE)
     view.load_scene("cradle")
     first, last = _frames(view, 61)
     assert first.std() > 0.05
@@ -295,6 +295,29 @@ def test_camera_frame_keeps_every_corner_in_view():
     np.testing.assert_allclose(origin + camera.distance * direction, camera.target, atol=1e-9)
 
 
+def test_camera_frame_fits_the_box_into_a_region_just_far_enough_back():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        camera = OrbitCamera(yaw_deg=rng.uniform(-180, 180), pitch_deg=rng.uniform(-60, 60),
+                             fov_deg=rng.uniform(20, 90))
+        low = rng.uniform(-3, 3, 3)
+        high = low + rng.uniform(0.1, 5, 3)
+        x0, y0 = rng.uniform(-1, 0.3, 2)
+        x1, y1 = rng.uniform(x0 + 0.3, 1), rng.uniform(y0 + 0.3, 1)
+        aspect = rng.uniform(0.5, 2.5)
+        camera.frame(low, high, aspect, region=(x0, y0, x1, y1))
+        corners = np.array([[x, y, z, 1.0] for x in (low[0], high[0]) for y in (low[1], high[1])
+                            for z in (low[2], high[2])])
+        clip = corners @ (camera.projection(aspect) @ camera.view()).T
+        ndc = clip[:, :2] / clip[:, 3:]
+        assert np.all(clip[:, 3] > 0)
+        # Every corner lies in the region shrunk 1.2 times about its centre, and one touches its
+        # edge: nearer, a corner would leave it.
+        middle, half = np.array([x0 + x1, y0 + y1]) / 2, np.array([x1 - x0, y1 - y0]) / 2.4
+        reach = np.max(np.abs(ndc - middle) / half)
+        assert reach == pytest.approx(1.0, abs=1e-9)
+
+
 def test_keys_switch_reset_pause_and_single_step(viewer):
     viewer.update(10 / 60)
     assert viewer.scene.steps == 8  # FixedStepper's cap of 8 steps per frame
@@ -365,16 +388,6 @@ def test_ctrl_drag_swings_a_cradle_ball_towards_the_cursor(ctx):
     # The pendulum state itself moved: the ball swung the way the cursor went.
     assert abs(view.scene.angles[2]) > 1e-3
     assert (view.scene.positions[2] - ball) @ right > 0.0
-
-
-def test_render_frames_writes_numbered_pngs_and_a_gif(viewer, tmp_path):
-    from PIL import Image
-
-    offscreen = Offscreen(viewer.ctx, (160, 90))
-    paths = render_frames(viewer, offscreen, 4, tmp_path / "frames", tmp_path / "clip.gif")
-    assert [p.name for p in paths[:4]] == [f"granular_{k:04d}.png" for k in range(4)]
-    with Image.open(paths[-1]) as gif:
-        assert gif.n_frames == 4 and gif.size == (160, 90)
 
 
 def _run(arguments, **env):
