@@ -53,27 +53,27 @@ INF = math.inf
 # Vector helpers on 3-tuples (inlined: no calls, no allocation)
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _v(p):
     return float(p[0]), float(p[1]), float(p[2])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _sub(a, b):
     return a[0] - b[0], a[1] - b[1], a[2] - b[2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _add_scaled(a, s, b):
     return a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _length_direction(d):
     """``|d|`` and ``d / |d|`` (zeros for d = 0), scaled first so tiny or huge d stay exact."""
     largest = max(abs(d[0]), abs(d[1]), abs(d[2]))
@@ -84,12 +84,12 @@ def _length_direction(d):
     return largest * norm, (x / norm, y / norm, z / norm)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _clamp(x, low, high):
     return min(max(x, low), high)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _any_perpendicular(axis):
     """A unit vector perpendicular to ``axis`` (or +y if ``axis`` is zero)."""
     length, (ax, ay, az) = _length_direction(axis)
@@ -172,7 +172,7 @@ def contact_sphere_capsule(center, radius, a, b, capsule_radius):
     return depth > 0.0, normal, depth, _add_scaled(closest, r, normal)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _wall_axis(c, low, high, r):
     """Correction along one axis and the clearances to the two walls (negative = penetrating)."""
     lo, hi = low + r, high - r
@@ -335,7 +335,7 @@ def point_triangle_distance(p, a, b, c):
 # Swept sphere (continuous collision)
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _ray_sphere(origin, direction, center, radius):
     """Earliest s >= 0 with |origin + s direction - center| = radius, or inf."""
     oc = _sub(origin, center)
@@ -397,7 +397,7 @@ def toi_sphere_capsule(center, velocity, radius, dt, a, b, capsule_radius):
     return True, t, normal
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _box_edge(edge, low, high):
     """End points of box edge ``edge`` in range(12): 4 edges along each axis."""
     axis = edge // 4

@@ -147,7 +147,7 @@ def threads_for(n: int, threshold: int = PARALLEL_THRESHOLD):
 # Helpers for other kernels
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def point_cell(x, y, z, origin, inv_cell):
     """Integer cell coordinates ``floor((p - origin) / cell_size)`` of a point (unbounded)."""
     return (int(math.floor((x - origin[0]) * inv_cell)),
@@ -155,7 +155,7 @@ def point_cell(x, y, z, origin, inv_cell):
             int(math.floor((z - origin[2]) * inv_cell)))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def dense_cell(x, y, z, origin, inv_cell, dims):
     """Cell coordinates of a point in a dense grid, clamped into ``[0, dims)`` per axis."""
     cx, cy, cz = point_cell(x, y, z, origin, inv_cell)
@@ -163,13 +163,13 @@ def dense_cell(x, y, z, origin, inv_cell, dims):
             min(max(cz, 0), dims[2] - 1))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def dense_cell_index(cx, cy, cz, dims):
     """Linear index of dense cell ``(cx, cy, cz)`` (z fastest)."""
     return (cx * dims[1] + cy) * dims[2] + cz
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def dense_neighbour_range(cx, cy, cz, row, dims, cell_start):
     """Slots ``[start, end)`` of ``sorted_ids`` holding neighbour row ``row`` of a dense cell.
 
@@ -185,26 +185,26 @@ def dense_neighbour_range(cx, cy, cz, row, dims, cell_start):
     return cell_start[base + max(cz - 1, 0)], cell_start[base + min(cz + 1, dims[2] - 1) + 1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def hashed_cell(x, y, z, origin, inv_cell):
     """Integer cell coordinates of a point in a hashed grid (same as ``point_cell``)."""
     return point_cell(x, y, z, origin, inv_cell)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def cell_key(cx, cy, cz):
     """The 63-bit key of a cell: 21 bits per axis, coordinates wrapped modulo 2^21."""
     return ((cx & _KEY_MASK) << (2 * _KEY_BITS)) | ((cy & _KEY_MASK) << _KEY_BITS) | (cz & _KEY_MASK)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def key_bucket(key, table_mask):
     """Bucket of a cell key in a table of ``table_mask + 1`` (a power of two) buckets."""
     mixed = key * _HASH_MULTIPLIER  # wraps modulo 2^64; the high bits mix all key bits
     return (mixed ^ (mixed >> 31)) & table_mask
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start):
     """Slots ``[start, end)`` of the bucket of neighbour cell ``neighbour`` and that cell's key.
 
@@ -221,13 +221,13 @@ def hashed_neighbour_range(cx, cy, cz, neighbour, table_mask, cell_start):
 # Build kernels
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _usable(x, y, z, origin, inv_cell, limit):
     return (abs((x - origin[0]) * inv_cell) < limit and abs((y - origin[1]) * inv_cell) < limit
             and abs((z - origin[2]) * inv_cell) < limit)  # False for NaN and Inf too
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _cell_and_key(x, y, z, origin, inv_cell, dense, dims, table_mask):
     """(table index, cell key) of a point: the dense cell index (key unused), or the bucket."""
     if dense:
@@ -292,7 +292,7 @@ def _counting_sort(positions, origin, inv_cell, dense, dims, table_mask, limit, 
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _shift_slot(source, target, sorted_ids, sorted_positions, slot_of):
     """Move the particle in slot ``source`` to slot ``target``."""
     j = sorted_ids[source]
@@ -592,7 +592,7 @@ def _raise_bad_positions(positions: np.ndarray, origin: np.ndarray, inv_cell: fl
 PAIR_BUFFER = 4
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _row_partners(x, y, z, start, end, sorted_positions, radius2, sorted_ids, out, offset, capacity, found):
     """Append the ids of slots ``[start, end)`` closer than the radius; returns the new count."""
     for t in range(start, end):
@@ -606,7 +606,7 @@ def _row_partners(x, y, z, start, end, sorted_positions, radius2, sorted_ids, ou
     return found
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _slot_partners(s, sorted_positions, radius2, origin, inv_cell, dense, dims, table_mask, cell_start,
                    sorted_ids, sorted_keys, out, offset, capacity):
     """Ids of the partners of slot ``s`` on the half stencil; the first ``capacity`` are written

@@ -448,7 +448,7 @@ class Workspace:
 # (seed, particle index, stream), so no generator state exists to save.
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _uniform(seed, counter, stream):
     """A uniform double in [0, 1) from splitmix64 of (seed, counter, stream)."""
     z = (np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15)) ^ (np.uint64(counter) * np.uint64(4) + np.uint64(stream))
@@ -511,7 +511,7 @@ def _emit(positions, velocities, reference, active, debt, rate, dt, radius, mass
 # Neighbour list (Verlet list over the dense grid of physim.grid)
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _scan_row(i, x, y, z, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions, neighbours,
               counts):
     """Write the candidates j != i closer than sqrt(cutoff2) to (x, y, z) into row i of
@@ -550,7 +550,7 @@ def _scan_neighbours(n, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids,
         listed[i] = epoch
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _skin_travel(i, x, v, reference, h):
     """How far (m) particle i may be from its rebuild position during a substep of ``h`` s: the
     farther end of its path x .. x + h v (a segment lies in any ball holding its ends)."""
@@ -569,7 +569,7 @@ def _needs_rebuild(x, v, reference, awake, count, h, half_skin):
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _touch_row(i, neighbours, counts, touched):
     """Mark 1 in ``touched`` the untouched particles that row i lists."""
     for slot in range(min(counts[i], neighbours.shape[1])):
@@ -728,7 +728,7 @@ def _rebuild_neighbours(state: GranularState, workspace: Workspace) -> None:
 # Obstacles: the container, the two cylinders, the emitter (narrow phase from physim.collide)
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _near_obstacle(k, x, y, z, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
     """Cheap reject: False when the particle certainly does not touch obstacle ``k``."""
     if k == _CONTAINER:  # | and & instead of or / and: one unpredictable branch, not six
@@ -745,7 +745,7 @@ def _near_obstacle(k, x, y, z, radius, box_min, box_max, capsules, emitter_cente
             & (min(capsules[c + 2], capsules[c + 5]) - reach < z) & (z < max(capsules[c + 2], capsules[c + 5]) + reach))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _obstacle_contact(k, x, y, z, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
     """Contact (hit, normal, depth) of a particle with obstacle ``k`` (container, cylinders, emitter).
 
@@ -847,7 +847,7 @@ def _horizontal_basis(up):
     return (fx, fy, fz), (up[1] * fz - up[2] * fy, up[2] * fx - up[0] * fz, up[0] * fy - up[1] * fx)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _surrounded(i, points, count, turn_cos, turn_sin):
     """Whether the directions ``points[i, :count]`` (seen from above: the horizontal parts of
     the directions from particle i's centre to its contact points, (N, CONTACT_POINTS, 2))
@@ -874,7 +874,7 @@ def _surrounded(i, points, count, turn_cos, turn_sin):
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _update_anchors(i, x, previous, neighbours, neighbour_counts, anchor_partners, anchors, anchor_slots,
                     supports, below, points, up, flat_x, flat_y, turn_cos, turn_sin, diameter2):
     """Particle i's static-friction anchors at the predicted positions; returns its particle
@@ -983,7 +983,7 @@ def _count_contacts(x, previous, awake, bounds, neighbours, neighbour_counts, an
             mobility[i] = math.exp(lift) / (max(contacts, 1) + OBSTACLE_WEIGHT * supports)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _pair_contact(x, xi, j, radius, diameter2):
     """Contact (hit, normal, depth) of the particle at ``xi`` with particle j (equal radii).
 
@@ -1099,7 +1099,7 @@ def _project(x, x_next, previous, v, awake, bounds, neighbours, neighbour_counts
                 v[i, 2] = (pz - previous[i, 2]) * inv_h
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitution, friction, rest_speed,
                              normal_gravity):
     """Velocity change (normal part, friction part) of a contact that was active this substep.
@@ -1124,7 +1124,7 @@ def _contact_velocity_change(nx, ny, nz, vx, vy, vz, pre_normal, lam, h, restitu
     return (target - vn) * nx, (target - vn) * ny, (target - vn) * nz, fx, fy, fz
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _rebound_speed(pre_normal, lam, h, restitution, normal_gravity):
     """Normal velocity (m/s) after a bounce, timed as the symplectic Euler velocities are.
 
@@ -1236,7 +1236,7 @@ def _copy_rows(source, target, awake, count):
             target[i, axis] = source[i, axis]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _rest(i, x, v, x_next, v_next, previous, pre_velocities, mobility):
     """Make particle i rest in every buffer: zero velocities, x_next = x_previous = x, mobility 0."""
     for axis in range(3):
@@ -1263,7 +1263,7 @@ def _list_awake(x, v, x_next, v_next, previous, pre_velocities, mobility, n, asl
     return count
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _wake_near(i, reach, x, awake, awake_count, asleep, slow_seconds, neighbours, neighbour_counts, listed, epoch,
                reference, cutoff2, origin, inv_cell, dims, cell_start, sorted_ids, sorted_positions):
     """Wake the sleeping candidates of particle i closer than ``reach`` (m): append them to
@@ -1474,7 +1474,7 @@ def _pair_depths(x, awake, bounds, neighbours, neighbour_counts, radius, depths)
             depths[i] = deepest
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _push_out_of_obstacles(x, i, radius, box_min, box_max, capsules, emitter_center, emitter_radius):
     """Project particle i out of every obstacle (no friction)."""
     for k in range(N_OBSTACLES):
@@ -1563,7 +1563,7 @@ def _stabilize(x, awake, count, asleep, depths, members, neighbours, neighbour_c
 # DEM force law (linear spring-dashpot normal force, Coulomb-capped viscous tangential force)
 # ----------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _dem_force(nx, ny, nz, depth, vx, vy, vz, stiffness, damping, tangential_viscosity, friction):
     """Force (N) on the particle of a contact with unit normal n (towards it), overlap ``depth``
     and relative velocity v: F = (k depth - c v_n) n - min(gamma |v_t|, mu F_n) v_t / |v_t|."""
