@@ -33,8 +33,9 @@ from .interpolation import interpolate, snapshot
 from .renderer import Renderer
 
 SCENE_KEYS = {"1": "granular", "2": "cradle", "3": "cloth"}
-COMPILE_NOTICE = ("Building the scene. The first run compiles physim's Numba kernels (up to a minute); "
-                  "later runs load them from the cache.")
+COMPILE_NOTICE = ("Building the scene. The first run of a scene compiles physim's Numba kernels (about a "
+                  "minute for granular, 20 s for cloth, 6 s for the cradle on 2 cores); later runs load them "
+                  "from the cache in about a second.")
 PICK_OMEGA = 12.0  # rad/s: the picking spring's natural frequency
 
 HELP = "\n".join("\t".join(row) for row in (
