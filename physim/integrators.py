@@ -361,7 +361,6 @@ METHODS: dict[str, Integrator] = {
 ORDER: dict[str, int] = {name: method.order for name, method in METHODS.items()}
 
 
-
 @functools.lru_cache(maxsize=None)
 def _compiled(name: str, parallel: bool, x_type, args_type) -> tuple[Callable, Callable, Callable]:
     """``(step, run, record)`` of method ``name`` for a force law ``accel(x, v, t, out, *args)``
