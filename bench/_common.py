@@ -24,3 +24,23 @@ def assert_goal(ok: bool, message: str) -> None:
     """Fail the benchmark when a stated 2-thread goal is missed (full-size 2-thread runs only)."""
     if threads() == 2 and not QUICK:
         assert ok, message
+
+
+def run_script(script: str, *arguments: str, empty_cache: bool = False) -> dict:
+    """Run ``python -c script arguments`` in a fresh interpreter; the JSON object its last line prints.
+
+    ``PYTHONDONTWRITEBYTECODE`` is dropped, since an installed package has its bytecode; with
+    ``empty_cache`` the process gets a new, empty ``NUMBA_CACHE_DIR`` (a cold start).
+    """
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    environment = {key: value for key, value in os.environ.items() if key != "PYTHONDONTWRITEBYTECODE"}
+    with tempfile.TemporaryDirectory() as cache:
+        if empty_cache:
+            environment["NUMBA_CACHE_DIR"] = cache
+        output = subprocess.run([sys.executable, "-c", script, *arguments], env=environment, check=True,
+                                capture_output=True, text=True).stdout
+    return json.loads(output.strip().splitlines()[-1])

@@ -10,15 +10,9 @@ Numba's ``numba:compile`` events and reports the compile time of each kernel wit
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-import tempfile
-
 import pytest
 
-from bench._common import assert_goal
+from bench._common import assert_goal, run_script
 
 SCENE_GOAL_SECONDS = 20.0
 ALL_GOAL_SECONDS = 45.0
@@ -57,13 +51,6 @@ print(json.dumps({"seconds": seconds, "kernels": {k: round(v, 2) for k, v in top
 """
 
 
-def _cold_run(scenes: tuple[str, ...]) -> dict:
-    with tempfile.TemporaryDirectory() as cache:
-        output = subprocess.run([sys.executable, "-c", SCRIPT, *scenes], check=True, capture_output=True, text=True,
-                                env={**os.environ, "NUMBA_CACHE_DIR": cache}).stdout
-    return json.loads(output.strip().splitlines()[-1])
-
-
 def _report(benchmark, result: dict, label: str, goal: float) -> None:
     benchmark.extra_info.update(first_step_seconds=round(result["seconds"], 2), compile_cpu_seconds=result["compiled"],
                                 slowest_kernels=result["kernels"], goal_seconds=goal)
@@ -77,12 +64,12 @@ def _report(benchmark, result: dict, label: str, goal: float) -> None:
 def test_cold_first_step(benchmark, scene):
     benchmark.group = "cold start: first step, empty Numba cache"
     results = []
-    benchmark.pedantic(lambda: results.append(_cold_run((scene,))), rounds=1, iterations=1, warmup_rounds=0)
+    benchmark.pedantic(lambda: results.append(run_script(SCRIPT, scene, empty_cache=True)), rounds=1, iterations=1, warmup_rounds=0)
     _report(benchmark, results[0], scene, SCENE_GOAL_SECONDS)
 
 
 def test_cold_first_step_of_every_scene_in_one_process(benchmark):
     benchmark.group = "cold start: first step, empty Numba cache"
     results = []
-    benchmark.pedantic(lambda: results.append(_cold_run(SCENES)), rounds=1, iterations=1, warmup_rounds=0)
+    benchmark.pedantic(lambda: results.append(run_script(SCRIPT, *SCENES, empty_cache=True)), rounds=1, iterations=1, warmup_rounds=0)
     _report(benchmark, results[0], "all three scenes", ALL_GOAL_SECONDS)

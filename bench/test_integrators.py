@@ -30,11 +30,6 @@ Bytes per step (N particles, 24 bytes per (3,) float64 row):
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import numba
@@ -42,7 +37,7 @@ import numpy as np
 import pytest
 from numba import prange
 
-from bench._common import QUICK, assert_goal
+from bench._common import QUICK, assert_goal, run_script
 from physim.integrators import METHODS, coefficients, symplectic_euler_uniform
 
 N = 10 ** 5 if QUICK else 10 ** 6
@@ -180,10 +175,7 @@ def test_compile_time_cold_cache(benchmark):
     results = {}
 
     def compile_all():
-        with tempfile.TemporaryDirectory() as cache:
-            output = subprocess.run([sys.executable, "-c", COMPILE_SCRIPT], check=True, capture_output=True,
-                                    text=True, env={**os.environ, "NUMBA_CACHE_DIR": cache}).stdout
-        results.update(json.loads(output.strip().splitlines()[-1]))
+        results.update(run_script(COMPILE_SCRIPT, empty_cache=True))
 
     benchmark.pedantic(compile_all, rounds=1, iterations=1, warmup_rounds=0)
     benchmark.extra_info["size"] = "6 methods, serial + parallel"

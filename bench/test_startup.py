@@ -5,7 +5,7 @@ the figures are what a user's script pays before its first step, without the int
 start.  One untimed run first fills the caches (Numba's compiled kernels and Python's bytecode;
 ``PYTHONDONTWRITEBYTECODE`` is dropped for these processes, since an installed package has its
 bytecode), so the rounds measure a warm start only; the cold start (compilation) is measured by
-``bench/test_integrators.py`` and the viewer's start-up benchmark.
+``bench/test_cold_start.py``.
 
 Goals (issue 26): ``import physim`` < 0.2 s; import + ``Granular()`` / ``NewtonsCradle()`` /
 ``Cloth()`` + one 1/60 s step < 1 s, checked on the median of the rounds.  The benchmark's own
@@ -20,15 +20,11 @@ installed), as every scene does.
 
 from __future__ import annotations
 
-import json
-import os
 import statistics
-import subprocess
-import sys
 
 import pytest
 
-from bench._common import QUICK, assert_goal
+from bench._common import QUICK, assert_goal, run_script
 
 ROUNDS = 2 if QUICK else 7
 IMPORT_GOAL_SECONDS = 0.2
@@ -78,19 +74,11 @@ print(json.dumps({"import": imported - start, "first cached load": loaded - impo
 """
 
 
-def fresh_process(script: str) -> dict[str, float]:
-    """The seconds ``script`` prints (a JSON object) when run in a new interpreter."""
-    environment = {key: value for key, value in os.environ.items() if key != "PYTHONDONTWRITEBYTECODE"}
-    output = subprocess.run([sys.executable, "-c", script], env=environment, check=True, capture_output=True,
-                            text=True)
-    return json.loads(output.stdout)
-
-
 def timed_rounds(benchmark, script: str) -> dict[str, float]:
     """Warm the caches with one run, then time ``ROUNDS`` fresh processes; the median of each part (s)."""
-    fresh_process(script)
+    run_script(script)
     rounds = []
-    benchmark.pedantic(lambda: rounds.append(fresh_process(script)), rounds=ROUNDS, iterations=1,
+    benchmark.pedantic(lambda: rounds.append(run_script(script)), rounds=ROUNDS, iterations=1,
                        warmup_rounds=0)
     return {part: round(statistics.median(r[part] for r in rounds), 4) for part in rounds[0]}
 

@@ -55,7 +55,12 @@ def describe(value: object) -> str:
         text = repr(value)
     except (RecursionError, ValueError):
         return f"a {type(value).__name__} too deeply nested or too large to print"
-    return text if len(text) <= 60 else text[:57] + "..."
+    return abbreviate(text)
+
+
+def abbreviate(text: str, limit: int = 60) -> str:
+    """``text`` cut to ``limit`` characters (ending in "..."), so a message never repeats a huge value."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def number(name: str, value: object, *, low: float | None = None, high: float | None = None,

@@ -18,15 +18,13 @@ half-written checkpoint.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import _validate
+from . import _files, _validate
 from .errors import ConfigError
 
 CHECKPOINT_VERSION = 1
@@ -74,18 +72,7 @@ def write(path, scene: str, params: dict, time: float, steps: int, arrays: dict)
     }
     for name, array in arrays.items():
         contents[_STATE_PREFIX + name] = array
-    folder = path.parent if str(path.parent) else Path(".")
-    handle, temporary = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            np.savez(stream, **contents)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+    _files.write_atomically(path, lambda stream: np.savez(stream, **contents))
 
 
 def _scalar(contents: dict, key: str, kinds: str, what: str):

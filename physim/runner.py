@@ -37,13 +37,13 @@ import argparse
 import inspect
 import json
 import math
-import os
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from . import _files
+from ._validate import abbreviate
 from .errors import ConfigError, SimulationDiverged
 
 EXIT_OK, EXIT_BAD_ARGUMENTS, EXIT_DIVERGED, EXIT_WRITE_FAILED, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
@@ -51,11 +51,6 @@ EXIT_OK, EXIT_BAD_ARGUMENTS, EXIT_DIVERGED, EXIT_WRITE_FAILED, EXIT_INTERRUPTED 
 #: Most steps one run may need (``--seconds / --dt``): about 19 simulated days at 1/60 s.
 #: The messages and the help text spell it out as 10**8.
 MAX_STEPS = 10**8
-
-#: What a scene constructor or checkpoint loader may raise for a bad value besides ConfigError
-#: (a value too large for a float, a ragged list...).  Caught only while building the scene,
-#: never around the step loop, where such an exception is a bug to be seen in full.
-_BAD_VALUE_ERRORS = (OverflowError, ValueError, TypeError, RecursionError, MemoryError, KeyError, EOFError)
 
 #: Longest message printed: a hostile value (a 100,000-character --param) must not flood the terminal.
 _MAX_MESSAGE = 400
@@ -86,14 +81,9 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(handler=run_command)
 
 
-def _abbreviate(text: str, limit: int = 60) -> str:
-    """``text`` cut to ``limit`` characters, so an error message never repeats a huge value."""
-    return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
 def _report(message: str, stream=None) -> None:
     """Print ``physim run: message`` as one line (newlines folded, length capped)."""
-    text = _abbreviate(" ".join(str(message).split()), _MAX_MESSAGE)
+    text = abbreviate(" ".join(str(message).split()), _MAX_MESSAGE)
     print(f"physim run: {text}", file=sys.stderr if stream is None else stream, flush=True)
 
 
@@ -110,7 +100,7 @@ def parse_params(pairs: list[str]) -> dict:
     for pair in pairs:
         key, separator, text = pair.partition("=")
         if not separator or not key:
-            raise ConfigError(f"--param must be KEY=VALUE (got {_abbreviate(pair)!r})")
+            raise ConfigError(f"--param must be KEY=VALUE (got {abbreviate(pair)!r})")
         if key in params:
             raise ConfigError(f"--param {key!r} is given twice")
         try:
@@ -136,7 +126,7 @@ def check_param_names(scene_class, scene_name: str, params: dict) -> None:
                    if parameter.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY))
     for key in params:
         if key not in valid:
-            raise ConfigError(f"unknown parameter {_abbreviate(key)!r} for {scene_name}; valid: {', '.join(valid)}")
+            raise ConfigError(f"unknown parameter {abbreviate(key)!r} for {scene_name}; valid: {', '.join(valid)}")
 
 
 def count_steps(seconds: float, dt: float) -> int:
@@ -170,9 +160,7 @@ def check_output_file(path: Path) -> None:
         if not folder.is_dir():
             problem = "does not exist" if not folder.exists() else "is not a folder"
             raise ConfigError(f"--out {where!r}: the folder {str(folder)!r} {problem}")
-        handle, probe = tempfile.mkstemp(prefix=path.name + ".", suffix=".probe", dir=folder)
-        os.close(handle)
-        os.unlink(probe)
+        _files.check_writable(folder, path.name + ".")
     except OSError as error:
         raise ConfigError(f"--out {where!r}: cannot write in the folder {str(folder)!r} "
                           f"({error.strerror or error})") from None
@@ -184,19 +172,14 @@ def _prepare_export_folder(folder: Path) -> None:
         raise ConfigError(f"--export-obj {str(folder)!r} exists and is not a folder")
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        handle, probe = tempfile.mkstemp(prefix="frame.", suffix=".probe", dir=folder)
-        os.close(handle)
-        os.unlink(probe)
+        _files.check_writable(folder, "frame.")
     except OSError as error:
         raise ConfigError(f"--export-obj {str(folder)!r}: cannot write there ({error.strerror or error})") from None
 
 
 def _build_scene(scene_class, args: argparse.Namespace):
-    """The scene to run: loaded from ``--resume`` or constructed from ``--param``.
-
-    Exceptions of :data:`_BAD_VALUE_ERRORS` become ConfigError here: they come from the
-    values the user gave, so they get one line, not a traceback.
-    """
+    """The scene to run: loaded from ``--resume`` or constructed from ``--param`` (both raise
+    ConfigError for any bad value, through physim's validation layer)."""
     if args.resume is not None:
         if args.param:
             raise ConfigError("--param cannot be combined with --resume (the checkpoint holds the parameters)")
@@ -206,18 +189,9 @@ def _build_scene(scene_class, args: argparse.Namespace):
             # Name the file once: the loader's message may or may not hold the path already.
             where = "" if str(args.resume) in str(error) else f" {str(args.resume)!r}"
             raise ConfigError(f"--resume{where}: {error}") from None
-        except (*_BAD_VALUE_ERRORS, OSError) as error:
-            raise ConfigError(f"--resume {str(args.resume)!r} is not a usable {args.scene} checkpoint "
-                              f"({type(error).__name__}: {error})") from None
     params = parse_params(args.param)
     check_param_names(scene_class, args.scene, params)
-    try:
-        return scene_class(**params)
-    except ConfigError:
-        raise
-    except _BAD_VALUE_ERRORS as error:
-        given = ", ".join(params) or "the defaults"
-        raise ConfigError(f"bad --param value for {args.scene} ({given}): {type(error).__name__}: {error}") from None
+    return scene_class(**params)
 
 
 def write_obj(path: Path, draw_list) -> None:
@@ -240,13 +214,8 @@ def write_obj(path: Path, draw_list) -> None:
             face = "f {0} {1} {2}"
         lines.extend(face.format(a + offset, b + offset, c + offset) for a, b, c in np.asarray(mesh.triangles))
         offset += len(mesh.vertices)
-    temporary = path.with_suffix(".obj.tmp")
-    try:
-        temporary.write_text("\n".join(lines) + "\n")
-        temporary.replace(path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    text = ("\n".join(lines) + "\n").encode()
+    _files.write_atomically(path, lambda stream: stream.write(text))
 
 
 class _Progress:

@@ -125,10 +125,17 @@ def default_factory(name: str) -> Callable[..., object]:
     return physim.scenes.get(name)
 
 
+def read_pixels(framebuffer: moderngl.Framebuffer, size: tuple[int, int]) -> np.ndarray:
+    """The RGB pixels of ``framebuffer`` (``size`` = (width, height)) as a (height, width, 3)
+    uint8 array, top row first."""
+    width, height = size
+    data = framebuffer.read(viewport=(0, 0, width, height), components=3)
+    return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 3)[::-1].copy()
+
+
 def read_image(framebuffer: moderngl.Framebuffer, size: tuple[int, int]) -> Image.Image:
     """The RGB pixels of ``framebuffer`` as a Pillow image (top row first)."""
-    data = framebuffer.read(viewport=(0, 0, *size), components=3)
-    return Image.frombytes("RGB", size, data).transpose(Image.Transpose.FLIP_TOP_BOTTOM)
+    return Image.fromarray(read_pixels(framebuffer, size))
 
 
 class Viewer:

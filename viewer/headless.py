@@ -10,7 +10,7 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
-from .app import read_image
+from .app import read_image, read_pixels
 
 
 def create_context() -> moderngl.Context:
@@ -32,9 +32,7 @@ class Offscreen:
 
     def pixels(self) -> np.ndarray:
         """The frame as a (height, width, 3) uint8 RGB array, top row first."""
-        width, height = self.size
-        data = self.framebuffer.read(viewport=(0, 0, width, height), components=3)
-        return np.frombuffer(data, dtype=np.uint8).reshape(height, width, 3)[::-1].copy()
+        return read_pixels(self.framebuffer, self.size)
 
     def release(self) -> None:
         for attachment in (*self.framebuffer.color_attachments, self.framebuffer.depth_attachment):
